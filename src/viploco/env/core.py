@@ -1,0 +1,340 @@
+"""The locomotion env: pure ``reset(key) -> EnvState`` and ``step(state, action) -> EnvState``.
+
+One :class:`LocomotionEnv` holds the static parts (robot spec, compiled MJX model,
+index arrays, configs); its methods are pure functions of their arguments and are
+meant to be wrapped in ``jax.vmap`` (one call = one env) and ``jax.jit``.
+Auto-reset is built in: when an episode ends, the returned state is already the
+first state of the next episode (``done`` tells the learner, and
+``metrics['episode/*']`` carry the finished episode's statistics).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from viploco.env import observations as obs_lib
+from viploco.env import physics as ph
+from viploco.env.config import EnvConfig
+from viploco.env.randomization import apply_domain, sample_domain
+from viploco.env.rewards import RewardContext, check_scales, compute_reward
+from viploco.env.state import EnvInfo, EnvState, Observation
+from viploco.robots.model import RobotIndex, build_mj_model
+from viploco.robots.spec import RobotSpec, load_spec
+from viploco.env.terrain_hooks import FlatTerrainHooks, TerrainHooks
+
+
+@dataclasses.dataclass(frozen=True)
+class _Consts:
+    """Per-robot constant arrays used inside the jitted functions."""
+
+    q0: jax.Array
+    kp: jax.Array
+    kd: jax.Array
+    torque_limit: jax.Array
+    action_scale: jax.Array
+    is_pos: jax.Array
+    leg_mask: jax.Array
+    wheel_mask: jax.Array
+    qpos_joint: np.ndarray
+    qvel_joint: np.ndarray
+    foot_geoms: jax.Array
+    foot_owner: jax.Array
+    penalty_geoms: jax.Array
+    penalty_owner: jax.Array
+    term_geoms: jax.Array
+    term_owner: jax.Array
+    terrain_geoms: jax.Array
+
+
+class LocomotionEnv:
+    """MJX locomotion env for one robot (see module docstring)."""
+
+    def __init__(self, cfg: EnvConfig, spec: RobotSpec | None = None,
+                 terrain: TerrainHooks | None = None) -> None:
+        self.cfg = cfg
+        self.spec = spec if spec is not None else load_spec(cfg.robot)
+        check_scales(self.spec.reward_scales, self.spec.name)
+        self.terrain = terrain if terrain is not None else FlatTerrainHooks()
+        physics = cfg.physics
+        if physics.terrain_slots < self.terrain.physics_slots:
+            physics = dataclasses.replace(physics, terrain_slots=self.terrain.physics_slots)
+        self.physics = physics
+        self.mj_model, self.index = build_mj_model(self.spec, physics)
+        self.sys = mjx.put_model(self.mj_model, impl="jax")
+        self._data0 = mjx.make_data(self.sys)
+        s, ix = self.spec, self.index
+        is_pos = s.is_position
+        self.c = _Consts(
+            q0=jnp.asarray(s.nominal_q), kp=jnp.asarray(s.kp), kd=jnp.asarray(s.kd),
+            torque_limit=jnp.asarray(s.torque_limit), action_scale=jnp.asarray(s.action_scale),
+            is_pos=jnp.asarray(is_pos), leg_mask=jnp.asarray(is_pos, jnp.float32),
+            wheel_mask=jnp.asarray(~is_pos, jnp.float32),
+            qpos_joint=ix.qpos_joint, qvel_joint=ix.qvel_joint,
+            foot_geoms=jnp.asarray(ix.foot_geoms), foot_owner=jnp.arange(len(ix.foot_geoms)),
+            penalty_geoms=jnp.asarray(ix.penalty_geoms),
+            penalty_owner=jnp.asarray(ix.penalty_geom_body),
+            term_geoms=jnp.asarray(ix.termination_geoms),
+            term_owner=jnp.zeros(len(ix.termination_geoms), jnp.int32),
+            terrain_geoms=jnp.asarray(np.concatenate([[ix.floor_geom], ix.terrain_geoms])),
+        )
+        self.num_feet = len(ix.foot_geoms)
+        self.num_penalty = len(s.penalty_bodies)
+        self.episode_steps = cfg.episode_steps
+        self.push_steps = max(1, int(round(cfg.randomization.push_interval_s / physics.policy_dt)))
+        self.resample_steps = max(1, int(round(s.commands.resample_s / physics.policy_dt)))
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def action_size(self) -> int:
+        return self.spec.num_joints
+
+    @property
+    def dt(self) -> float:
+        return self.physics.policy_dt
+
+    def observation_shapes(self) -> dict[str, tuple[int, ...]]:
+        """Shapes of every :class:`Observation` field, derived with ``jax.eval_shape``."""
+        st = jax.eval_shape(self.reset, jax.random.PRNGKey(0))
+        return {f.name: getattr(st.obs, f.name).shape for f in dataclasses.fields(Observation)}
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, key: jax.Array) -> EnvState:
+        """First state of an episode (pure; vmap over keys for a batch)."""
+        k_terrain, key = jax.random.split(key)
+        terrain = self.terrain.initial(k_terrain)
+        info, data = self._reset_episode(key, terrain)
+        obs = self._observe(data, info, refresh_depth=True)
+        info = info.replace(history=obs.history, depth=obs.depth)
+        zero = jnp.zeros(())
+        return EnvState(data=data, obs=obs, reward=zero, done=jnp.zeros((), bool),
+                        terminated=jnp.zeros((), bool), truncated=jnp.zeros((), bool), info=info,
+                        metrics=self._zero_metrics())
+
+    def _reset_episode(self, key: jax.Array, terrain: Any) -> tuple[EnvInfo, mjx.Data]:
+        """Sample DR, spawn pose and command for a new episode on ``terrain``."""
+        cfg, s, c = self.cfg, self.spec, self.c
+        r = cfg.randomization
+        key, k_dr, k_spawn, k_q, k_v, k_cmd, k_pitch = jax.random.split(key, 7)
+        domain = sample_domain(k_dr, r, s.num_joints, self.mj_model.nbody, self.index.base_body)
+        spawn = self.terrain.spawn(terrain, k_spawn)  # (3,) surface point
+        q = c.q0 * jax.random.uniform(k_q, c.q0.shape, minval=r.reset_joint_scale[0],
+                                      maxval=r.reset_joint_scale[1])
+        if not r.enabled:
+            q = c.q0
+        qpos = jnp.asarray(self._data0.qpos)
+        qpos = qpos.at[0:3].set(spawn + jnp.array([0.0, 0.0, s.spawn_height]))
+        qpos = qpos.at[3:7].set(jnp.array([1.0, 0.0, 0.0, 0.0]))
+        qpos = qpos.at[c.qpos_joint].set(q)
+        v = r.reset_base_velocity if r.enabled else 0.0
+        qvel = jnp.zeros(self.mj_model.nv).at[0:6].set(
+            jax.random.uniform(k_v, (6,), minval=-v, maxval=v))
+        data = self._data0.replace(qpos=qpos, qvel=qvel)
+        heading_mode = self.terrain.heading_mode(terrain)
+        command = self._sample_command(k_cmd, heading_mode)
+        pitch_noise = jax.random.uniform(k_pitch, (), minval=-1.0, maxval=1.0)
+        pitch = jnp.deg2rad(s.camera.pitch_deg + s.camera.pitch_noise_deg * pitch_noise)
+        nj, nf = s.num_joints, self.num_feet
+        info = EnvInfo(
+            key=key, step=jnp.zeros((), jnp.int32), command=command, heading_mode=heading_mode,
+            last_action=jnp.zeros(nj), last_qvel=jnp.zeros(nj), feet_air_time=jnp.zeros(nf),
+            last_contact=jnp.zeros(nf, bool),
+            history=jnp.zeros((cfg.history_length, obs_lib.proprio_size(nj, nj))),
+            domain=domain, origin=spawn, terrain=terrain,
+            depth=jnp.zeros(self.terrain.depth_shape), camera_pitch=pitch,
+            episode_return=jnp.zeros(()))
+        return info, data
+
+    def _sample_command(self, key: jax.Array, heading_mode: jax.Array) -> jax.Array:
+        cs = self.spec.commands
+        k1, k2 = jax.random.split(key)
+        vx = jax.random.uniform(k1, (), minval=cs.vx[0], maxval=cs.vx[1])
+        vx = jnp.where(jnp.abs(vx) <= cs.zero_below, 0.0, vx)
+        yaw = jax.random.uniform(k2, (), minval=cs.yaw_rate[0], maxval=cs.yaw_rate[1])
+        yaw = jnp.where(heading_mode, 0.0, yaw)  # heading mode: computed each step from the heading
+        return jnp.stack([vx, jnp.zeros(()), yaw])
+
+    # ------------------------------------------------------------------ step
+    def step(self, state: EnvState, action: jax.Array,
+             refresh_depth: jax.Array | bool = True) -> EnvState:
+        """Advance one policy step (decimation physics substeps), with auto-reset.
+
+        ``refresh_depth`` says whether the depth image is re-rendered at this step. Pass
+        the SAME unbatched value to every env (``vmap(..., in_axes=(0, 0, None))``) so the
+        renderer runs only on refresh steps (every ``model_decimation`` policy steps, 10 Hz);
+        between refreshes the image is held. An env reset between two refreshes keeps its
+        old image until the next refresh (its internal model restarts there).
+        """
+        cfg, s, c = self.cfg, self.spec, self.c
+        info = state.info
+        key, k_motor, k_push, k_cmd, k_reset = jax.random.split(info.key, 5)
+        action = jnp.clip(action, -s.action_clip, s.action_clip)
+        target = jnp.where(c.is_pos, c.q0 + c.action_scale * action, c.action_scale * action)
+        sys = apply_domain(self.sys, info.domain, self.index.foot_geoms, self.index.base_body)
+        sys = self.terrain.apply_physics(sys, info.terrain, state.data.qpos[0:3], self.index)
+        kp = c.kp * info.domain.kp_scale
+        kd = c.kd * info.domain.kd_scale
+        r = cfg.randomization
+        strength = (jax.random.uniform(k_motor, (self.physics.decimation, s.num_joints),
+                                       minval=r.motor_strength[0], maxval=r.motor_strength[1])
+                    if r.enabled else jnp.ones((self.physics.decimation, s.num_joints)))
+
+        def substep(data: mjx.Data, strength_t: jax.Array) -> tuple[mjx.Data, jax.Array]:
+            q = data.qpos[c.qpos_joint]
+            qd = data.qvel[c.qvel_joint]
+            tau = jnp.where(c.is_pos, kp * (target - q) - kd * qd, kd * (target - qd))
+            tau = jnp.clip(tau * strength_t, -c.torque_limit, c.torque_limit)
+            data = mjx.step(sys, data.replace(ctrl=tau))
+            return data, tau
+
+        data, taus = jax.lax.scan(substep, state.data, strength)
+        tau = taus[-1]
+
+        # --- kinematics and contacts
+        qpos, qvel = data.qpos, data.qvel
+        rot = ph.quat_to_mat(qpos[3:7])
+        lin_vel = rot.T @ qvel[0:3]
+        ang_vel = qvel[3:6]
+        heading = jnp.arctan2(rot[1, 0], rot[0, 0])
+        gravity = rot.T @ jnp.array([0.0, 0.0, -1.0])
+        q, qd = qpos[c.qpos_joint], qvel[c.qvel_joint]
+        foot_f = ph.forces_on(data, c.foot_geoms, c.foot_owner, self.num_feet, c.terrain_geoms)
+        pen_f = jnp.linalg.norm(
+            ph.forces_on(data, c.penalty_geoms, c.penalty_owner, self.num_penalty, c.terrain_geoms)
+            if self.num_penalty and len(self.index.penalty_geoms) else jnp.zeros((self.num_penalty, 3)),
+            axis=-1)
+        term_f = (jnp.linalg.norm(ph.forces_on(data, c.term_geoms, c.term_owner, 1, c.terrain_geoms))
+                  if len(self.index.termination_geoms) else jnp.zeros(()))
+        contact = jnp.linalg.norm(foot_f, axis=-1) > cfg.rewards.contact_threshold
+        contact_filt = contact | info.last_contact
+        first_contact = (info.feet_air_time > 0) & contact_filt
+        air_time = info.feet_air_time + self.dt
+
+        # --- command (heading mode: yaw rate from heading error to 0)
+        cs = s.commands
+        step_no = info.step + 1
+        resample = (step_no % self.resample_steps) == 0
+        command = jnp.where(resample, self._sample_command(k_cmd, info.heading_mode), info.command)
+        yaw_cmd = jnp.clip(cs.heading_gain * ph.wrap_angle(0.0 - heading), cs.yaw_rate[0],
+                           cs.yaw_rate[1])
+        command = command.at[2].set(jnp.where(info.heading_mode, yaw_cmd, command[2]))
+
+        # --- terminations
+        t = cfg.termination
+        level = self.terrain.level(info.terrain)
+        lagging = ((command[0] > 0) & (lin_vel[0] - command[0] < -t.lag_velocity)) | (
+            (command[0] < 0) & (lin_vel[0] - command[0] > t.lag_velocity))
+        terminated = ((term_f > t.contact_force) | (gravity[2] > 0)
+                      | (qvel[2] < t.min_vertical_velocity)
+                      | (lagging & (level >= t.lag_min_level))
+                      | ~jnp.all(jnp.isfinite(qpos)))
+        truncated = (step_no >= self.episode_steps) & ~terminated
+        done = terminated | truncated
+
+        # --- rewards
+        feet_pos = data.geom_xpos[c.foot_geoms]
+        ctx = RewardContext(
+            command=command, lin_vel=lin_vel, ang_vel=ang_vel, heading=heading, torques=tau,
+            qvel=qd, last_qvel=info.last_qvel, q_offset=(q - c.q0) * c.leg_mask, action=action,
+            last_action=info.last_action, leg_mask=c.leg_mask, wheel_mask=c.wheel_mask,
+            feet_air_time=air_time, first_contact=first_contact, foot_force=foot_f,
+            penalty_force=pen_f,
+            feet_on_edge=self.terrain.feet_on_edge(info.terrain, feet_pos) & contact,
+            constraint_active=self.terrain.constraint_active(info.terrain,
+                                                             cfg.rewards.constraint_min_level),
+            cheat_active=self.terrain.cheat_active(info.terrain),
+            terminated=terminated, dt=self.dt)
+        reward, terms = compute_reward(ctx, s.reward_scales, cfg.rewards, s.only_positive_rewards)
+        reward = jnp.where(jnp.isfinite(reward), reward, 0.0)
+
+        # --- pushes (applied to the next step's initial velocity)
+        push = r.enabled & ((step_no % self.push_steps) == 0)
+        vxy = jax.random.uniform(k_push, (2,), minval=-r.push_velocity, maxval=r.push_velocity)
+        data = data.replace(qvel=data.qvel.at[0:2].set(jnp.where(push, vxy, data.qvel[0:2])))
+
+        info = info.replace(
+            key=key, step=step_no, command=command, last_action=action, last_qvel=qd,
+            feet_air_time=air_time * ~contact_filt, last_contact=contact,
+            episode_return=info.episode_return + reward)
+        walked = jnp.linalg.norm(qpos[0:2] - info.origin[0:2])
+        metrics = dict(self._zero_metrics())
+        metrics.update(terms)
+        metrics.update({
+            "episode/return": jnp.where(done, info.episode_return, 0.0),
+            "episode/length": jnp.where(done, step_no.astype(jnp.float32), 0.0),
+            "episode/distance": jnp.where(done, walked, 0.0),
+            "episode/done": done.astype(jnp.float32),
+            "episode/terminated": terminated.astype(jnp.float32),
+        })
+
+        # --- auto-reset: a finished episode continues as a fresh one (curriculum updated).
+        commanded = jnp.abs(info.command[0]) * cfg.episode_length_s
+        next_terrain = self.terrain.next_episode(info.terrain, walked, commanded, k_reset)
+        r_info, r_data = self._reset_episode(k_reset, next_terrain)
+        pick = lambda a, b: jnp.where(done, a, b)  # noqa: E731
+        data = jax.tree.map(pick, r_data, data)
+        info = jax.tree.map(pick, r_info, info)
+        zf = lambda x: jnp.where(done, jnp.zeros_like(x), x)  # noqa: E731
+        obs = self._observe(data, info, refresh_depth=refresh_depth, foot_force=zf(foot_f),
+                            contact=zf(contact), penalty_force=zf(pen_f))
+        info = info.replace(history=obs.history, depth=obs.depth)
+        return EnvState(data=data, obs=obs, reward=reward, done=done, terminated=terminated,
+                        truncated=truncated, info=info, metrics=metrics)
+
+    # ------------------------------------------------------------------ observations
+    def _observe(self, data: mjx.Data, info: EnvInfo, refresh_depth: jax.Array | bool,
+                 foot_force: jax.Array | None = None, contact: jax.Array | None = None,
+                 penalty_force: jax.Array | None = None) -> Observation:
+        """Observation from qpos/qvel (valid right after a reset, before any forward pass)."""
+        cfg, s, c = self.cfg, self.spec, self.c
+        nf = self.num_feet
+        foot_force = jnp.zeros((nf, 3)) if foot_force is None else foot_force
+        contact = jnp.zeros(nf, bool) if contact is None else contact
+        penalty_force = jnp.zeros(self.num_penalty) if penalty_force is None else penalty_force
+        qpos, qvel = data.qpos, data.qvel
+        rot = ph.quat_to_mat(qpos[3:7])
+        q, qd = qpos[c.qpos_joint], qvel[c.qvel_joint]
+        proprio = obs_lib.proprio(
+            ang_vel=qvel[3:6], gravity=rot.T @ jnp.array([0.0, 0.0, -1.0]), command=info.command,
+            q_offset=(q - c.q0) * c.leg_mask, qd=qd, last_action=info.last_action, cfg=cfg)
+        history = jnp.concatenate([info.history[1:], proprio[None]], axis=0)
+        privileged = obs_lib.privileged(
+            lin_vel=rot.T @ qvel[0:3], foot_force=foot_force, contact=contact,
+            penalty_contact=penalty_force > cfg.rewards.collision_threshold, domain=info.domain,
+            base_body=self.index.base_body, cfg=cfg)
+        rpy = ph.quat_to_rpy(qpos[3:7])
+        com_state = jnp.concatenate([qpos[0:3], rpy, qvel[0:3], qvel[3:6], q, qd])
+        yaw = rpy[2]
+        scan = self.terrain.scan(info.terrain, qpos[0:3], yaw, s.height_norm)
+        render = lambda: self.terrain.depth(  # noqa: E731
+            info.terrain, qpos[0:3], qpos[3:7], info.camera_pitch, jnp.asarray(s.camera.pos),
+            s.camera.far)
+        if isinstance(refresh_depth, bool):
+            depth = render() if refresh_depth else info.depth
+        else:
+            depth = jax.lax.cond(refresh_depth, render, lambda: info.depth)
+        clip = cfg.obs_clip
+        return Observation(proprio=jnp.clip(proprio, -clip, clip),
+                           history=jnp.clip(history, -clip, clip),
+                           privileged=jnp.clip(privileged, -clip, clip), scan=scan, depth=depth,
+                           com_state=com_state)
+
+    def _zero_metrics(self) -> dict[str, jax.Array]:
+        names = [f"reward/{k}" for k, v in self.spec.reward_scales.items() if v != 0.0]
+        names += ["episode/return", "episode/length", "episode/distance", "episode/done",
+                  "episode/terminated"]
+        return {n: jnp.zeros(()) for n in names}
+
+
+def make_env(robot: str, cfg: EnvConfig | None = None, **kwargs: Any) -> LocomotionEnv:
+    """Convenience constructor: ``make_env("go1")``."""
+    cfg = cfg if cfg is not None else EnvConfig(robot=robot)
+    if cfg.robot != robot:
+        cfg = dataclasses.replace(cfg, robot=robot)
+    return LocomotionEnv(cfg, **kwargs)
+

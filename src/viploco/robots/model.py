@@ -1,0 +1,192 @@
+"""Build the env-ready MuJoCo/MJX model of a robot.
+
+The robot MJCF is self-contained (position/velocity actuators, for the viewer).
+The env instead computes joint torques itself (PD with per-env randomised gains
+and motor strength, as legged_gym does), so the actuators are turned into plain
+torque motors here, with ``ctrlrange = ±torque_limit``. A floor plane and ``K``
+terrain box slots are added to the world body; their pose and size are per-env
+model fields that the env streams in (see ``viploco.env.terrain_physics``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+from viploco.robots.spec import RobotSpec, RobotSpecError
+
+# Collision groups (bit masks) shared with the robot MJCFs (robots/*/README.md).
+FOOT_BIT, PENALTY_BIT, TERMINATION_BIT = 1, 2, 4
+TERRAIN_CONTYPE = FOOT_BIT | PENALTY_BIT | TERMINATION_BIT
+PARKED_Z = -100.0
+"""Height [m] at which unused terrain box slots are parked."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PhysicsConfig:
+    """Simulation settings (fact sheet B: dt 5 ms, decimation 4)."""
+
+    timestep: float = 0.005
+    """Physics step [s]."""
+    decimation: int = 4
+    """Physics steps per policy step (policy dt = timestep * decimation)."""
+    solver_iterations: int = 2
+    """Newton solver iterations (MJX cost grows with it). 1 let some Go1 envs bounce over
+    at landing (CPU test, 2026-12-12); 2 is the smallest stable value found."""
+    ls_iterations: int = 5
+    """Line-search iterations."""
+    terrain_slots: int = 0
+    """Number of terrain boxes the physics sees at once (streaming window); 0 = flat floor only."""
+    collide_penalty_bodies: bool = True
+    """Whether penalty-body geoms (thighs/calves, shins/tarsi, knees/hips) touch the terrain."""
+    collide_termination_bodies: bool = True
+    """Whether termination-body geoms (trunk/pelvis/base) touch the terrain."""
+    max_contact_points: int = -1
+    """Cap on contacts passed to the solver (MJX numeric ``max_contact_points``); -1 = no cap."""
+
+    def __post_init__(self) -> None:
+        if self.timestep <= 0 or self.decimation < 1:
+            raise ValueError("PhysicsConfig: timestep must be > 0 and decimation >= 1")
+        if self.solver_iterations < 1 or self.ls_iterations < 1:
+            raise ValueError("PhysicsConfig: solver_iterations and ls_iterations must be >= 1")
+        if self.terrain_slots < 0:
+            raise ValueError("PhysicsConfig: terrain_slots must be >= 0")
+
+    @property
+    def policy_dt(self) -> float:
+        return self.timestep * self.decimation
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotIndex:
+    """Static (numpy) indices into the compiled model, resolved from the spec names."""
+
+    qpos_joint: np.ndarray
+    """(nj,) qpos addresses of the actuated joints, spec order."""
+    qvel_joint: np.ndarray
+    """(nj,) qvel addresses of the actuated joints, spec order."""
+    joint_range: np.ndarray
+    """(nj, 2) joint position limits [rad] (±inf for unlimited joints)."""
+    base_body: int
+    foot_geoms: np.ndarray
+    """(nf,) geom ids of the feet."""
+    penalty_geoms: np.ndarray
+    """geom ids with the penalty collision bit."""
+    penalty_geom_body: np.ndarray
+    """Index into ``spec.penalty_bodies`` for each penalty geom."""
+    termination_geoms: np.ndarray
+    floor_geom: int
+    terrain_geoms: np.ndarray
+    """(K,) geom ids of the streamed terrain box slots."""
+    camera_site: int
+    imu_site: int
+    home_qpos: np.ndarray
+    """(nq,) qpos of the ``home`` keyframe (or nominal pose)."""
+
+
+def _named(m: mujoco.MjModel, objtype: mujoco.mjtObj, name: str, what: str, spec: RobotSpec) -> int:
+    idx = mujoco.mj_name2id(m, objtype, name)
+    if idx < 0:
+        raise RobotSpecError(
+            f"robot {spec.name!r}: {what} {name!r} from spec.toml is not in {spec.mjcf}; "
+            "fix the name in spec.toml or the MJCF")
+    return idx
+
+
+def build_mj_model(spec: RobotSpec, physics: PhysicsConfig) -> tuple[mujoco.MjModel, RobotIndex]:
+    """Compile the robot plus floor and terrain slots into an env-ready MjModel."""
+    ms = mujoco.MjSpec.from_file(str(spec.mjcf_path))
+    world = ms.worldbody
+    world.add_geom(
+        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], pos=[0, 0, 0],
+        contype=TERRAIN_CONTYPE, conaffinity=0, friction=[1.0, 0.005, 0.0001], rgba=[0.5, 0.55, 0.6, 1])
+    for i in range(physics.terrain_slots):
+        world.add_geom(
+            name=f"terrain_box_{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.1, 0.1, 0.1],
+            pos=[0, 0, PARKED_Z - 10.0 * i], contype=TERRAIN_CONTYPE, conaffinity=0,
+            friction=[1.0, 0.005, 0.0001], rgba=[0.6, 0.5, 0.4, 1])
+    if not ms.materials:
+        ms.add_material(name="viploco_default")  # mjx.ray needs a material (design.md)
+    ms.option.timestep = physics.timestep
+    ms.option.iterations = physics.solver_iterations
+    ms.option.ls_iterations = physics.ls_iterations
+    ms.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    ms.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    if physics.max_contact_points > 0:
+        ms.add_numeric(name="max_contact_points", data=[float(physics.max_contact_points)])
+    m = ms.compile()
+
+    # Joints, in spec order.
+    jids = [_named(m, mujoco.mjtObj.mjOBJ_JOINT, n, "joint", spec) for n in spec.joint_names]
+    qpos_joint = np.array([m.jnt_qposadr[j] for j in jids])
+    qvel_joint = np.array([m.jnt_dofadr[j] for j in jids])
+    joint_range = np.where(m.jnt_limited[jids, None].astype(bool), m.jnt_range[jids],
+                           np.array([-np.inf, np.inf]))
+
+    # Actuators -> torque motors in spec order (the env computes PD torques).
+    if m.nu != spec.num_joints:
+        raise RobotSpecError(
+            f"robot {spec.name!r}: {spec.mjcf} has {m.nu} actuators but spec.toml lists "
+            f"{spec.num_joints} joints; give every joint one actuator")
+    for a in range(m.nu):
+        if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT or m.actuator_trnid[a, 0] != jids[a]:
+            raise RobotSpecError(
+                f"robot {spec.name!r}: actuator {a} does not drive joint {spec.joint_names[a]!r}; "
+                "order the actuators as joints.names in spec.toml")
+    m.actuator_gaintype[:] = mujoco.mjtGain.mjGAIN_FIXED
+    m.actuator_gainprm[:] = 0.0
+    m.actuator_gainprm[:, 0] = 1.0
+    m.actuator_biastype[:] = mujoco.mjtBias.mjBIAS_NONE
+    m.actuator_biasprm[:] = 0.0
+    m.actuator_ctrllimited[:] = 1
+    lim = np.asarray(spec.torque_limit)
+    m.actuator_ctrlrange[:] = np.stack([-lim, lim], axis=1)
+    m.actuator_forcelimited[:] = 0
+
+    base = _named(m, mujoco.mjtObj.mjOBJ_BODY, spec.base_body, "base body", spec)
+    if m.body_jntnum[base] != 1 or m.jnt_type[m.body_jntadr[base]] != mujoco.mjtJoint.mjJNT_FREE:
+        raise RobotSpecError(f"robot {spec.name!r}: base body {spec.base_body!r} needs a freejoint")
+    foot_geoms = np.array([_named(m, mujoco.mjtObj.mjOBJ_GEOM, n, "foot geom", spec)
+                           for n in spec.feet_geoms])
+    # Feet win friction mixing, so per-env foot friction DR applies to foot-terrain contacts.
+    m.geom_priority[foot_geoms] = 1
+
+    pen_bodies = [_named(m, mujoco.mjtObj.mjOBJ_BODY, n, "penalty body", spec)
+                  for n in spec.penalty_bodies]
+    term_bodies = [_named(m, mujoco.mjtObj.mjOBJ_BODY, n, "termination body", spec)
+                   for n in spec.termination_bodies]
+    pen_geoms, pen_owner = [], []
+    for g in range(m.ngeom):
+        if m.geom_bodyid[g] in pen_bodies and m.geom_conaffinity[g] & PENALTY_BIT:
+            pen_geoms.append(g)
+            pen_owner.append(pen_bodies.index(m.geom_bodyid[g]))
+    term_geoms = [g for g in range(m.ngeom)
+                  if m.geom_bodyid[g] in term_bodies and m.geom_conaffinity[g] & TERMINATION_BIT]
+    if not physics.collide_penalty_bodies:
+        m.geom_conaffinity[pen_geoms] = 0
+    if not physics.collide_termination_bodies:
+        m.geom_conaffinity[term_geoms] = 0
+
+    floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    terrain = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"terrain_box_{i}")
+                        for i in range(physics.terrain_slots)], dtype=np.int64)
+    key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
+    if key >= 0:
+        home = m.key_qpos[key].copy()
+    else:
+        home = m.qpos0.copy()
+        home[qpos_joint] = spec.nominal_q
+        home[2] = spec.nominal_base_height
+    index = RobotIndex(
+        qpos_joint=qpos_joint, qvel_joint=qvel_joint, joint_range=joint_range, base_body=base,
+        foot_geoms=foot_geoms, penalty_geoms=np.array(pen_geoms, dtype=np.int64),
+        penalty_geom_body=np.array(pen_owner, dtype=np.int64),
+        termination_geoms=np.array(term_geoms, dtype=np.int64), floor_geom=floor,
+        terrain_geoms=terrain,
+        camera_site=_named(m, mujoco.mjtObj.mjOBJ_SITE, spec.camera_site, "camera site", spec),
+        imu_site=_named(m, mujoco.mjtObj.mjOBJ_SITE, spec.imu_site, "imu site", spec),
+        home_qpos=home,
+    )
+    return m, index
