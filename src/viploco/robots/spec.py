@@ -115,6 +115,10 @@ class RobotSpec:
     """Per-term reward scale (Table I of the paper; multiplied by the policy dt)."""
     total_mass: float
     """Fact-sheet total mass [kg]; the MJCF must match within 5 %."""
+    terrain: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """Optional ``[terrain]`` table: overrides of :class:`viploco.terrain.tiles.TerrainConfig`
+    fields for this robot's size, and ``proportions`` (a table TYPE = fraction) for the
+    curriculum mix. Validated when the env is built."""
 
     @property
     def num_joints(self) -> int:
@@ -289,6 +293,7 @@ def parse_spec(data: dict[str, Any], root: Path, where: str = "spec.toml") -> Ro
             zero_below=num(cmd, "zero_below", wcmd) if "zero_below" in cmd else 0.2,
         ),
         reward_scales={str(k): float(v) for k, v in rewards.items()},
+        terrain=dict(data.get("terrain", {})),
     )
     if not spec.feet_geoms:
         raise RobotSpecError(f"{where}: field 'contacts.feet_geoms' is empty")

@@ -1,0 +1,76 @@
+"""``viploco-bench``: benchmarks of the hot paths; prints a table and writes JSON.
+
+Examples::
+
+    viploco-bench env --robot go1 --envs 1024,4096,16384 --out experiments/results/env_go1.json
+    viploco-bench env --robot go1 --envs 16 --steps 10      # CPU-sized
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+from viploco.bench.common import print_table, run_metadata, write_json
+from viploco.robots.model import PhysicsConfig
+
+
+def _counts(text: str) -> list[int]:
+    try:
+        out = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError as e:
+        raise SystemExit(f"--envs must be comma-separated integers, got {text!r}") from e
+    if not out or any(n < 1 for n in out):
+        raise SystemExit(f"--envs needs positive integers, got {text!r}")
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvBench:
+    """Control steps/s of the full env step and of a bare mjx.step loop of the same model."""
+
+    robot: str = "go1"
+    """Robot name (robots/<name>)."""
+    envs: str = "16"
+    """Comma-separated env counts, e.g. 1024,4096,16384."""
+    terrain: str = "flat"
+    """'flat', or 'mixed' (the curriculum's terrain mix, with depth and scan dots)."""
+    steps: int = 50
+    """Policy steps per timed call (inside one lax.scan)."""
+    repeats: int = 3
+    """Timed calls after the first (compile) call; the median is reported."""
+    physics: PhysicsConfig = PhysicsConfig()
+    bare: bool = True
+    """Also time the bare mjx.step loop of the same model (for the ratio)."""
+    out: Path | None = None
+    """JSON file to write (rows + metadata)."""
+
+
+def run_env(args: EnvBench) -> list[dict]:
+    from viploco.bench.env_bench import bench_env
+    from viploco.env.factory import build_env
+
+    env = build_env(args.robot, args.terrain, physics=args.physics)
+    rows = []
+    for n in _counts(args.envs):
+        rows.append(bench_env(env, n, args.steps, args.repeats, args.terrain, bare=args.bare))
+        print_table(rows[-1:], ["device", "robot", "envs", "terrain", "control_steps_per_s",
+                                "physics_control_steps_per_s", "ratio"])
+    write_json(rows, args.out, {**run_metadata(), "command": "viploco-bench env",
+                                "args": dataclasses.asdict(args) | {"out": str(args.out)}})
+    return rows
+
+
+def main(argv: list[str] | None = None) -> None:
+    cmd = tyro.extras.subcommand_cli_from_dict(
+        {"env": EnvBench}, prog="viploco-bench", args=argv,
+        description="Benchmarks of viploco's hot paths (prints a table, writes JSON with --out).")
+    if isinstance(cmd, EnvBench):
+        run_env(cmd)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,133 @@
+"""The box-tile terrains of :mod:`viploco.terrain` as env hooks (physics, depth, scan, curriculum).
+
+Physics sees a **streaming window**: before every policy step the ``physics_slots``
+terrain boxes nearest the base (by horizontal distance to the box footprint) are
+written into the MJX model's terrain geoms (per-env ``geom_pos/size/quat``), and the
+floor plane is moved to the tile's ``ground_z``. MJX evaluates every candidate geom
+pair at every substep (no useful broad phase), so contact cost grows with the number
+of terrain geoms; the window keeps it at ``physics_slots`` whatever the tile holds,
+while the depth camera, scan dots and feet-edge test read the whole tile.
+The window must cover everything a foot or the body can reach within one policy step:
+with 0.3 m stair treads, 6 slots span about ±0.9 m around the base.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from mujoco import mjx
+
+from viploco.robots.model import RobotIndex
+from viploco.sensing.camera import camera_pose
+from viploco.sensing.depth import DepthConfig, normalize_depth, render_depth
+from viploco.sensing.scandots import ScanConfig, scan_dots
+from viploco.terrain import queries
+from viploco.terrain.curriculum import CurriculumConfig, update_levels
+from viploco.terrain.tiles import Terrain, TerrainConfig, generate, spawn_pose
+from viploco.terrain.types import NUM_LEVELS, TerrainType
+
+
+@dataclasses.dataclass(frozen=True)
+class TileTerrainConfig:
+    """How envs get their tiles and what the sensors see."""
+
+    tiles: TerrainConfig = TerrainConfig()
+    curriculum: CurriculumConfig = CurriculumConfig()
+    fixed_type: TerrainType | None = None
+    """Every env on this type (evaluation, single-type training); None = the curriculum mix."""
+    initial_level: int = 0
+    """Level of the first episode (all envs start at 0 in the paper)."""
+    curriculum_enabled: bool = True
+    """Promote/demote levels at every reset; off for evaluation at a fixed level."""
+    physics_slots: int = 6
+    """Terrain boxes the physics sees at once (streaming window)."""
+    edge_margin: float = 0.05
+    """Horizontal distance to a box's top edge within which a foot is 'on an edge' [m]."""
+    depth: DepthConfig = DepthConfig()
+    scan: ScanConfig = ScanConfig()
+
+    def __post_init__(self) -> None:
+        if self.physics_slots < 1:
+            raise ValueError("TileTerrainConfig.physics_slots must be >= 1")
+        if not 0 <= self.initial_level < NUM_LEVELS:
+            raise ValueError(f"TileTerrainConfig.initial_level must be in 0..{NUM_LEVELS - 1}")
+
+
+def nearest_boxes(terrain: Terrain, base_pos: jax.Array, k: int) -> jax.Array:
+    """(k,) indices of the active boxes nearest ``base_pos`` horizontally (footprint distance)."""
+    local = jnp.einsum("kji,kj->ki", terrain.box_rot, base_pos[None] - terrain.box_center)
+    # Horizontal footprint distance in the box frame (pitched boxes: x/y axes near-horizontal).
+    gap = jnp.maximum(jnp.abs(local[:, :2]) - terrain.box_half[:, :2], 0.0)
+    dist = jnp.where(terrain.box_active, jnp.sum(gap * gap, axis=-1), jnp.inf)
+    _, idx = jax.lax.top_k(-dist, k)
+    return idx
+
+
+class TileTerrainHooks:
+    """Env hooks (see :class:`viploco.env.terrain_hooks.TerrainHooks`) for box tiles."""
+
+    def __init__(self, cfg: TileTerrainConfig, far: float) -> None:
+        self.cfg = cfg
+        self.depth_cfg = dataclasses.replace(cfg.depth, far=far)
+        self.physics_slots = cfg.physics_slots
+        self.depth_shape = (self.depth_cfg.height, self.depth_cfg.width)
+        probs = jnp.asarray(cfg.curriculum.proportions)
+        self._logits = jnp.log(jnp.maximum(probs, 1e-12))
+
+    def initial(self, key: jax.Array) -> Terrain:
+        k_type, k_tile = jax.random.split(key)
+        if self.cfg.fixed_type is not None:
+            ttype = jnp.asarray(int(self.cfg.fixed_type), jnp.int32)
+        else:
+            ttype = jax.random.categorical(k_type, self._logits).astype(jnp.int32)
+        return generate(ttype, self.cfg.initial_level, k_tile, self.cfg.tiles)
+
+    def spawn(self, terrain: Terrain, key: jax.Array) -> jax.Array:
+        return spawn_pose(terrain, key, self.cfg.tiles)
+
+    def heading_mode(self, terrain: Terrain) -> jax.Array:
+        return terrain.terrain_type != TerrainType.FLAT
+
+    def level(self, terrain: Terrain) -> jax.Array:
+        return terrain.level
+
+    def apply_physics(self, sys: mjx.Model, terrain: Terrain, base_pos: jax.Array,
+                      index: RobotIndex) -> mjx.Model:
+        idx = nearest_boxes(terrain, base_pos, self.physics_slots)
+        g = index.terrain_geoms
+        pos = sys.geom_pos.at[g].set(terrain.box_center[idx])
+        pos = pos.at[index.floor_geom, 2].set(terrain.ground_z)
+        size = sys.geom_size.at[g].set(terrain.box_half[idx])
+        quat = sys.geom_quat.at[g].set(terrain.box_quat[idx])
+        return sys.tree_replace({"geom_pos": pos, "geom_size": size, "geom_quat": quat})
+
+    def feet_on_edge(self, terrain: Terrain, feet_pos: jax.Array) -> jax.Array:
+        return queries.on_edge(terrain, feet_pos, margin=self.cfg.edge_margin)
+
+    def constraint_active(self, terrain: Terrain, min_level: int) -> jax.Array:
+        t = terrain.terrain_type
+        return (terrain.level >= min_level) & ((t == TerrainType.GAP) | (t == TerrainType.CLIMB))
+
+    def cheat_active(self, terrain: Terrain) -> jax.Array:
+        return terrain.terrain_type != TerrainType.FLAT
+
+    def scan(self, terrain: Terrain, base_pos: jax.Array, yaw: jax.Array,
+             height_norm: float) -> jax.Array:
+        return scan_dots(terrain, base_pos, yaw, height_norm, self.cfg.scan)
+
+    def depth(self, terrain: Terrain, base_pos: jax.Array, base_quat: jax.Array,
+              pitch: jax.Array, mount_pos: jax.Array, far: float) -> jax.Array:
+        cam_pos, cam_rot = camera_pose(base_pos, base_quat, mount_pos, pitch)
+        return normalize_depth(render_depth(terrain, cam_pos, cam_rot, self.depth_cfg), far)
+
+    def next_episode(self, terrain: Terrain, walked: jax.Array, commanded: jax.Array,
+                     key: jax.Array) -> Terrain:
+        k_level, k_tile = jax.random.split(key)
+        level = terrain.level
+        if self.cfg.curriculum_enabled:
+            level = update_levels(level, walked, commanded, k_level, self.cfg.curriculum)
+        ttype = (int(self.cfg.fixed_type) if self.cfg.fixed_type is not None
+                 else terrain.terrain_type)
+        return generate(ttype, level, k_tile, self.cfg.tiles)

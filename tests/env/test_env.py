@@ -1,0 +1,104 @@
+"""The MJX env on flat ground, for every robot: standing, shapes, NaN, determinism."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from viploco.env.config import EnvConfig, RandomizationConfig
+from viploco.env.core import LocomotionEnv
+from viploco.env.observations import privileged_size, proprio_size
+from viploco.env.randomization import sample_domain
+from viploco.robots.spec import RobotSpecError, known_robots, load_spec
+
+ROBOTS = ("go1", "cassie", "trona1w")
+STAND_STEPS = 500  # 10 s at 50 Hz
+
+
+@pytest.fixture(scope="module", params=ROBOTS)
+def stand_run(request):
+    robot = request.param
+    cfg = EnvConfig(robot=robot, randomization=RandomizationConfig(enabled=False))
+    env = LocomotionEnv(cfg)
+    k1, k2 = jax.random.split(jax.random.PRNGKey(7))
+    keys = jnp.stack([k1, k1, k2])
+
+    @jax.jit
+    def run(keys):
+        s0 = jax.vmap(env.reset)(keys)
+        a = jnp.zeros((keys.shape[0], env.action_size))
+
+        def body(s, _):
+            s = jax.vmap(env.step, in_axes=(0, 0, None))(s, a, False)
+            return s, (s.data.qpos[:, 2], s.done, s.obs.proprio, s.data.qpos[:, :2])
+        s, traj = jax.lax.scan(body, s0, None, length=STAND_STEPS)
+        return s0, s, traj
+
+    s0, s, (z, done, proprio, xy) = run(keys)
+    return env, s0, s, np.asarray(z), np.asarray(done), np.asarray(proprio), np.asarray(xy)
+
+
+def test_stands_ten_seconds_at_nominal_action(stand_run):
+    env, _, _, z, done, _, _ = stand_run
+    nominal = env.spec.nominal_base_height
+    assert not done.any(), "an episode ended while standing at the nominal action"
+    settled = z[-250:]  # last 5 s
+    assert np.all(np.abs(settled - nominal) <= 0.1 * nominal), (settled.min(), settled.max(), nominal)
+
+
+def test_observation_shapes_and_finite(stand_run):
+    env, s0, s, *_ = stand_run
+    nj = env.spec.num_joints
+    nf = len(env.spec.feet_geoms)
+    P = proprio_size(nj, nj)
+    assert s.obs.proprio.shape == (3, P)
+    assert s.obs.history.shape == (3, env.cfg.history_length, P)
+    assert s.obs.privileged.shape == (3, privileged_size(nf, len(env.spec.penalty_bodies), nj))
+    assert s.obs.scan.shape == (3, 187)
+    assert s.obs.com_state.shape == (3, 12 + 2 * nj)
+    for tree in (s0.obs, s.obs):
+        for leaf in jax.tree.leaves(tree):
+            assert np.all(np.isfinite(np.asarray(leaf)))
+    # history: the newest entry is the current proprio vector
+    np.testing.assert_array_equal(np.asarray(s.obs.history[:, -1]), np.asarray(s.obs.proprio))
+    assert env.observation_shapes()["proprio"] == (P,)
+
+
+def test_same_key_same_trajectory(stand_run):
+    _, _, _, z, _, proprio, xy = stand_run
+    np.testing.assert_array_equal(z[:, 0], z[:, 1])
+    np.testing.assert_array_equal(proprio[:, 0], proprio[:, 1])
+    assert not np.array_equal(xy[:, 0], xy[:, 2]), "a different key should spawn elsewhere"
+
+
+def test_domain_samples_inside_ranges():
+    cfg = RandomizationConfig()
+    keys = jax.random.split(jax.random.PRNGKey(0), 256)
+    d = jax.vmap(lambda k: sample_domain(k, cfg, 12, 14, 1))(keys)
+    f = np.asarray(d.friction)
+    assert f.min() >= 0.5 and f.max() <= 2.0 and f.std() > 0.1
+    m = np.asarray(d.added_mass)
+    assert m.min() >= 0.0 and m.max() <= 3.0
+    assert np.abs(np.asarray(d.com_shift)).max() <= 0.05
+    for g in (d.kp_scale, d.kd_scale):
+        g = np.asarray(g)
+        assert g.shape == (256, 12) and g.min() >= 0.8 and g.max() <= 1.2
+    ls = np.asarray(d.link_mass_scale)
+    assert np.all(ls[:, [0, 1]] == 1.0) and ls.min() >= 0.8 and ls.max() <= 1.2
+
+
+def test_unknown_robot_lists_known_robots():
+    with pytest.raises(RobotSpecError) as e:
+        load_spec("spot")
+    for name in known_robots():
+        assert name in str(e.value)
+    assert set(ROBOTS) <= set(known_robots())
+
+
+def test_bad_env_config_is_rejected():
+    with pytest.raises(ValueError, match="history_length"):
+        EnvConfig(history_length=0)
+    with pytest.raises(ValueError, match="decimation"):
+        dataclasses.replace(EnvConfig().physics, decimation=0)
