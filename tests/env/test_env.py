@@ -20,8 +20,8 @@ STAND_STEPS = 500  # 10 s at 50 Hz
 @pytest.fixture(scope="module", params=ROBOTS)
 def stand_run(request):
     robot = request.param
-    cfg = EnvConfig(robot=robot, randomization=RandomizationConfig(enabled=False))
-    env = LocomotionEnv(cfg)
+    cfg = EnvConfig(randomization=RandomizationConfig(enabled=False))
+    env = LocomotionEnv(cfg, load_spec(robot))
     k1, k2 = jax.random.split(jax.random.PRNGKey(7))
     keys = jnp.stack([k1, k1, k2])
 

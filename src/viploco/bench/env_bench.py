@@ -80,7 +80,7 @@ def bench_env(env: LocomotionEnv, envs: int, steps: int, repeats: int, terrain: 
         "device": device_name(), "robot": env.spec.name, "envs": envs, "terrain": terrain,
         "control_steps_per_s": full_sps, "physics_control_steps_per_s": bare_sps,
         "ratio": full_sps / bare_sps, "steps_per_call": steps,
-        "terrain_slots": env.physics.terrain_slots,
+        "terrain_slots": env.terrain.physics_slots,
         "collide_penalty_bodies": env.physics.collide_penalty_bodies,
         "solver_iterations": env.physics.solver_iterations,
         "compile_s_full": compile_full, "compile_s_bare": compile_bare,

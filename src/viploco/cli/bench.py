@@ -15,6 +15,7 @@ from typing import Annotated
 import tyro
 
 from viploco.bench.common import print_table, run_metadata, write_json
+from viploco.env.tile_terrain import TileTerrainConfig
 from viploco.robots.model import PhysicsConfig
 
 
@@ -37,12 +38,15 @@ class EnvBench:
     envs: str = "16"
     """Comma-separated env counts, e.g. 1024,4096,16384."""
     terrain: str = "flat"
-    """'flat', or 'mixed' (the curriculum's terrain mix, with depth and scan dots)."""
+    """'flat' (floor only, no camera), 'mixed' (the curriculum's tile mix with depth at 10 Hz
+    and scan dots), or one tile type (e.g. 'stairs_up')."""
     steps: int = 50
     """Policy steps per timed call (inside one lax.scan)."""
     repeats: int = 3
     """Timed calls after the first (compile) call; the median is reported."""
     physics: PhysicsConfig = PhysicsConfig()
+    tiles: TileTerrainConfig = TileTerrainConfig()
+    """Tile settings (used when --terrain is not 'flat')."""
     bare: bool = True
     """Also time the bare mjx.step loop of the same model (for the ratio)."""
     out: Path | None = None
@@ -53,7 +57,7 @@ def run_env(args: EnvBench) -> list[dict]:
     from viploco.bench.env_bench import bench_env
     from viploco.env.factory import build_env
 
-    env = build_env(args.robot, args.terrain, physics=args.physics)
+    env = build_env(args.robot, args.terrain, physics=args.physics, tile=args.tiles)
     rows = []
     for n in _counts(args.envs):
         rows.append(bench_env(env, n, args.steps, args.repeats, args.terrain, bare=args.bare))
@@ -64,12 +68,44 @@ def run_env(args: EnvBench) -> list[dict]:
     return rows
 
 
+@dataclasses.dataclass(frozen=True)
+class DepthBench:
+    """Milliseconds to render one 64x64 depth frame for every env (mixed tiles, Go1 cameras)."""
+
+    envs: str = "4096"
+    """Comma-separated env counts."""
+    cull_boxes: str = "0"
+    """Comma-separated values of DepthConfig.cull_boxes to compare (0 = test every box)."""
+    repeats: int = 20
+    seed: int = 0
+    out: Path | None = None
+
+
+def run_depth(args: DepthBench) -> list[dict]:
+    from viploco.bench.common import device_name
+    from viploco.sensing.benchmark import bench_depth
+    from viploco.sensing.depth import DepthConfig
+
+    rows = []
+    for n in _counts(args.envs):
+        for cull in [int(c) for c in args.cull_boxes.split(",")]:
+            row = bench_depth(n, args.repeats, args.seed, DepthConfig(far=2.0, cull_boxes=cull))
+            row["device"] = device_name()
+            rows.append(row)
+            print_table(rows[-1:], ["device", "envs", "cull_boxes", "ms_per_batch", "mrays_per_s"])
+    write_json(rows, args.out, {**run_metadata(), "command": "viploco-bench depth",
+                                "args": dataclasses.asdict(args) | {"out": str(args.out)}})
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     cmd = tyro.extras.subcommand_cli_from_dict(
-        {"env": EnvBench}, prog="viploco-bench", args=argv,
+        {"env": EnvBench, "depth": DepthBench}, prog="viploco-bench", args=argv,
         description="Benchmarks of viploco's hot paths (prints a table, writes JSON with --out).")
     if isinstance(cmd, EnvBench):
         run_env(cmd)
+    elif isinstance(cmd, DepthBench):
+        run_depth(cmd)
 
 
 if __name__ == "__main__":

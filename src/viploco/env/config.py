@@ -82,9 +82,9 @@ class TerminationConfig:
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
-    """Everything the env needs besides the robot spec."""
+    """Everything the env needs besides the robot spec (the robot is chosen by name where
+    the env is built: :func:`viploco.env.factory.build_env`)."""
 
-    robot: str = "go1"
     physics: PhysicsConfig = PhysicsConfig()
     rewards: RewardConfig = RewardConfig()
     randomization: RandomizationConfig = RandomizationConfig()
@@ -95,6 +95,9 @@ class EnvConfig:
     """Proprioception history steps for the actor."""
     model_decimation: int = 5
     """Policy steps per internal-model step (depth refresh at 50 / 5 = 10 Hz)."""
+    fixed_command: tuple[float, float] | None = None
+    """(vx [m/s], yaw rate [rad/s]) used instead of sampled commands (evaluation uses vx 0.6);
+    on heading-mode tiles the yaw rate still steers towards heading 0."""
     ang_vel_scale: float = 0.25
     dof_vel_scale: float = 0.05
     contact_force_scale: float = 0.005

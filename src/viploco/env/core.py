@@ -55,17 +55,15 @@ class _Consts:
 class LocomotionEnv:
     """MJX locomotion env for one robot (see module docstring)."""
 
-    def __init__(self, cfg: EnvConfig, spec: RobotSpec | None = None,
+    def __init__(self, cfg: EnvConfig, spec: RobotSpec,
                  terrain: TerrainHooks | None = None) -> None:
         self.cfg = cfg
-        self.spec = spec if spec is not None else load_spec(cfg.robot)
+        self.spec = spec
         check_scales(self.spec.reward_scales, self.spec.name)
         self.terrain = terrain if terrain is not None else FlatTerrainHooks()
         physics = cfg.physics
-        if physics.terrain_slots < self.terrain.physics_slots:
-            physics = dataclasses.replace(physics, terrain_slots=self.terrain.physics_slots)
         self.physics = physics
-        self.mj_model, self.index = build_mj_model(self.spec, physics)
+        self.mj_model, self.index = build_mj_model(self.spec, physics, self.terrain.physics_slots)
         self.sys = mjx.put_model(self.mj_model, impl="jax")
         self._data0 = mjx.make_data(self.sys)
         s, ix = self.spec, self.index
@@ -107,7 +105,10 @@ class LocomotionEnv:
     def reset(self, key: jax.Array) -> EnvState:
         """First state of an episode (pure; vmap over keys for a batch)."""
         k_terrain, key = jax.random.split(key)
-        terrain = self.terrain.initial(k_terrain)
+        return self.reset_with_terrain(key, self.terrain.initial(k_terrain))
+
+    def reset_with_terrain(self, key: jax.Array, terrain: Any) -> EnvState:
+        """First state of an episode on a given terrain pytree (e.g. a chosen tile type/level)."""
         info, data = self._reset_episode(key, terrain)
         obs = self._observe(data, info, refresh_depth=True)
         info = info.replace(history=obs.history, depth=obs.depth)
@@ -157,6 +158,9 @@ class LocomotionEnv:
         vx = jnp.where(jnp.abs(vx) <= cs.zero_below, 0.0, vx)
         yaw = jax.random.uniform(k2, (), minval=cs.yaw_rate[0], maxval=cs.yaw_rate[1])
         yaw = jnp.where(heading_mode, 0.0, yaw)  # heading mode: computed each step from the heading
+        if self.cfg.fixed_command is not None:
+            vx = jnp.asarray(self.cfg.fixed_command[0], jnp.float32)
+            yaw = jnp.where(heading_mode, 0.0, self.cfg.fixed_command[1])
         return jnp.stack([vx, jnp.zeros(()), yaw])
 
     # ------------------------------------------------------------------ step
@@ -332,9 +336,5 @@ class LocomotionEnv:
 
 
 def make_env(robot: str, cfg: EnvConfig | None = None, **kwargs: Any) -> LocomotionEnv:
-    """Convenience constructor: ``make_env("go1")``."""
-    cfg = cfg if cfg is not None else EnvConfig(robot=robot)
-    if cfg.robot != robot:
-        cfg = dataclasses.replace(cfg, robot=robot)
-    return LocomotionEnv(cfg, **kwargs)
-
+    """Flat-ground env for a robot by name: ``make_env("go1")``."""
+    return LocomotionEnv(cfg if cfg is not None else EnvConfig(), load_spec(robot), **kwargs)

@@ -61,8 +61,8 @@ def build_env(robot: str, terrain: str = "flat", physics: PhysicsConfig | None =
     ``level`` sets the first level; ``curriculum`` switches promotion/demotion (default on).
     """
     spec = load_spec(robot)
-    cfg = cfg if cfg is not None else EnvConfig(robot=robot)
-    cfg = dataclasses.replace(cfg, robot=robot, physics=physics or cfg.physics)
+    cfg = cfg if cfg is not None else EnvConfig()
+    cfg = dataclasses.replace(cfg, physics=physics or cfg.physics)
     if terrain == "flat":
         return LocomotionEnv(cfg, spec)
     tcfg = robot_tile_config(spec, tile)

@@ -37,8 +37,6 @@ class PhysicsConfig:
     at landing (CPU test, 2026-12-12); 2 is the smallest stable value found."""
     ls_iterations: int = 5
     """Line-search iterations."""
-    terrain_slots: int = 0
-    """Number of terrain boxes the physics sees at once (streaming window); 0 = flat floor only."""
     collide_penalty_bodies: bool = True
     """Whether penalty-body geoms (thighs/calves, shins/tarsi, knees/hips) touch the terrain."""
     collide_termination_bodies: bool = True
@@ -51,8 +49,6 @@ class PhysicsConfig:
             raise ValueError("PhysicsConfig: timestep must be > 0 and decimation >= 1")
         if self.solver_iterations < 1 or self.ls_iterations < 1:
             raise ValueError("PhysicsConfig: solver_iterations and ls_iterations must be >= 1")
-        if self.terrain_slots < 0:
-            raise ValueError("PhysicsConfig: terrain_slots must be >= 0")
 
     @property
     def policy_dt(self) -> float:
@@ -95,14 +91,18 @@ def _named(m: mujoco.MjModel, objtype: mujoco.mjtObj, name: str, what: str, spec
     return idx
 
 
-def build_mj_model(spec: RobotSpec, physics: PhysicsConfig) -> tuple[mujoco.MjModel, RobotIndex]:
-    """Compile the robot plus floor and terrain slots into an env-ready MjModel."""
+def build_mj_model(spec: RobotSpec, physics: PhysicsConfig,
+                   terrain_slots: int = 0) -> tuple[mujoco.MjModel, RobotIndex]:
+    """Compile the robot plus floor and ``terrain_slots`` terrain box geoms into an env-ready
+    MjModel (the terrain decides the slot count: ``TerrainHooks.physics_slots``)."""
+    if terrain_slots < 0:
+        raise ValueError("build_mj_model: terrain_slots must be >= 0")
     ms = mujoco.MjSpec.from_file(str(spec.mjcf_path))
     world = ms.worldbody
     world.add_geom(
         name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], pos=[0, 0, 0],
         contype=TERRAIN_CONTYPE, conaffinity=0, friction=[1.0, 0.005, 0.0001], rgba=[0.5, 0.55, 0.6, 1])
-    for i in range(physics.terrain_slots):
+    for i in range(terrain_slots):
         world.add_geom(
             name=f"terrain_box_{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.1, 0.1, 0.1],
             pos=[0, 0, PARKED_Z - 10.0 * i], contype=TERRAIN_CONTYPE, conaffinity=0,
@@ -171,7 +171,7 @@ def build_mj_model(spec: RobotSpec, physics: PhysicsConfig) -> tuple[mujoco.MjMo
 
     floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
     terrain = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"terrain_box_{i}")
-                        for i in range(physics.terrain_slots)], dtype=np.int64)
+                        for i in range(terrain_slots)], dtype=np.int64)
     key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
     if key >= 0:
         home = m.key_qpos[key].copy()

@@ -1,0 +1,156 @@
+"""``viploco-train``: train VIP-Loco (or a baseline feature set) for one robot.
+
+Examples::
+
+    viploco-train --robot go1 --preset smoke --out runs/smoke        # CPU, minutes
+    viploco-train --robot cassie --envs 4096 --iterations 300 --out runs/cassie
+    viploco-train --resume runs/cassie --iterations 600               # continue exactly
+
+``--preset`` picks the defaults (smoke | quick | paper); every other flag overrides one
+config field. The resolved config is saved as ``<out>/config.json``; checkpoints go to
+``<out>/checkpoints``, metrics to ``<out>/metrics.jsonl`` and ``<out>/tb`` (TensorBoard).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import enum
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import jax
+import numpy as np
+import tyro
+
+from viploco.training.config import PRESETS, ExperimentConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainArgs:
+    """viploco-train options (experiment fields are under their component's prefix)."""
+
+    experiment: Annotated[ExperimentConfig, tyro.conf.arg(name="")]
+    preset: str = "quick"
+    """Defaults to start from: smoke (CPU, minutes), quick (GPU, 300 iterations), paper."""
+    out: Path = Path("runs/train")
+    """Run folder (must be new or empty unless --resume)."""
+    resume: Path | None = None
+    """Continue the run in this folder from its latest checkpoint (same config required;
+    --iterations may be raised)."""
+    tensorboard: bool = True
+
+
+ALLOWED_TO_DIFFER = ("train.iterations", "train.checkpoint_every", "train.log_every")
+
+
+def config_to_dict(obj: Any) -> Any:
+    """JSON-able dict of a (nested) config dataclass; enums by value, tuples as lists."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: config_to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, enum.Enum):
+        return obj.value if not isinstance(obj, int) else int(obj)
+    if isinstance(obj, (list, tuple)):
+        return [config_to_dict(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def parse_args(argv: list[str] | None) -> TrainArgs:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--preset", default="quick")
+    pre.add_argument("--robot", default="go1")
+    known, _ = pre.parse_known_args(argv)
+    if known.preset not in PRESETS:
+        raise SystemExit(f"viploco-train: unknown --preset {known.preset!r}; choose one of "
+                         f"{', '.join(PRESETS)}")
+    base = PRESETS[known.preset](known.robot)
+    return tyro.cli(TrainArgs, default=TrainArgs(experiment=base, preset=known.preset),
+                    args=argv, prog="viploco-train",
+                    description=__doc__.split("\n\n")[0] if __doc__ else None)
+
+
+def run(args: TrainArgs) -> Path:
+    from viploco.robots.spec import RobotSpecError, known_robots
+    from viploco.training.checkpoint import Checkpointer
+    from viploco.training.guards import NonFiniteError, check_finite
+    from viploco.training.logging import MetricsLogger, ProgressBar
+    from viploco.training.rundir import prepare_run_dir
+    from viploco.training.trainer import Trainer
+
+    cfg = args.experiment
+    if cfg.robot not in known_robots():
+        raise RobotSpecError(f"unknown robot {cfg.robot!r}; known robots: "
+                             f"{', '.join(known_robots())}")
+    run_dir = args.resume if args.resume is not None else args.out
+    config = {"experiment": config_to_dict(cfg), "preset": args.preset}
+    run_dir = prepare_run_dir(run_dir, config, resume=args.resume is not None,
+                              allowed_to_differ=tuple(f"experiment.{k}" for k in ALLOWED_TO_DIFFER)
+                              + ("preset",))
+    trainer = Trainer(cfg)
+    ts = trainer.init(jax.random.PRNGKey(cfg.train.seed))
+    ckpt = Checkpointer(run_dir, max_to_keep=cfg.train.keep_checkpoints)
+    start = 0
+    if args.resume is not None:
+        restored = ckpt.restore_latest(ts)
+        if restored is not None:
+            ts, start, _ = restored
+            print(f"resumed {run_dir} at iteration {start}", flush=True)
+    total = cfg.train.iterations
+    loss_first = ("ppo/", "model/")
+    with MetricsLogger(run_dir, tensorboard=args.tensorboard,
+                       resume_step=start - 1 if start else None) as logger, \
+            ProgressBar(total, start=start) as bar:
+        t_start = time.perf_counter()
+        for it in range(start, total):
+            t0 = time.perf_counter()
+            ts, metrics = trainer.iteration(ts)
+            metrics = jax.device_get(metrics)
+            dt = time.perf_counter() - t0
+            losses = {k: v for k, v in metrics.items() if k.startswith(loss_first)}
+            try:
+                check_finite(losses, it)
+            except NonFiniteError as e:
+                bar.write(str(e))
+                raise
+            sps = cfg.train.num_envs * cfg.ppo.steps_per_env / dt
+            metrics = {k: float(np.asarray(v)) for k, v in metrics.items()}
+            metrics.update({"perf/env_steps_per_s": sps, "perf/iteration_s": dt,
+                            "perf/env_steps": float(np.asarray(ts.env_steps)),
+                            "perf/wall_s": time.perf_counter() - t_start})
+            logger.log(it, metrics)
+            bar.update(it, sps, metrics.get("episode/return", float("nan")),
+                       metrics.get("terrain/mean_level", float("nan")))
+            last = it + 1 == total
+            if (it + 1) % cfg.train.checkpoint_every == 0 or last:
+                ckpt.save(it + 1, ts, {"robot": cfg.robot, "iteration": it + 1,
+                                       "env_steps": metrics["perf/env_steps"]})
+    ckpt.close()
+    print(f"run folder: {run_dir}", flush=True)
+    return run_dir
+
+
+def main(argv: list[str] | None = None) -> None:
+    from viploco.robots.spec import RobotSpecError
+    from viploco.training.checkpoint import CheckpointCorruptError, CheckpointMismatchError
+    from viploco.training.guards import NonFiniteError
+    from viploco.training.rundir import ResumeMismatchError, RunDirError
+
+    args = parse_args(argv)
+    try:
+        run(args)
+    except (RobotSpecError, RunDirError, ResumeMismatchError, CheckpointMismatchError,
+            CheckpointCorruptError, ValueError) as e:
+        print(f"viploco-train: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except NonFiniteError as e:
+        print(f"viploco-train: stopped: {e}", file=sys.stderr)
+        raise SystemExit(3) from None
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,113 @@
+"""Experiment configuration: one frozen dataclass per component, composed in :class:`ExperimentConfig`.
+
+Presets (``smoke``, ``quick``, ``paper``) are functions that return a full config;
+they change sizes and counts only. The CLI exposes every field once (tyro reads these
+dataclasses), and the resolved config is saved with every run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from typing import Annotated
+
+import tyro
+
+from viploco.env.config import EnvConfig
+from viploco.env.tile_terrain import TileTerrainConfig
+from viploco.model.config import InternalModelConfig, Objective, small_model_config
+from viploco.robots.model import PhysicsConfig
+from viploco.training.networks import NetworkConfig, small_network_config
+from viploco.training.ppo import PPOConfig
+
+
+class ModelFeature(enum.Enum):
+    """What the actor and critic receive from the internal model (the method's core switch)."""
+
+    H_AND_IMAGINED = "h_and_imagined"
+    """VIP-Loco: sg(h, X) with X the H imagined kinodynamic states (Alg. 1)."""
+    H_ONLY = "h_only"
+    """WMP: sg(h) only (the imagined states are zeros)."""
+    NONE = "none"
+    """Blind PPO (no internal model in the policy input)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Loop-level settings of the trainer."""
+
+    num_envs: Annotated[int, tyro.conf.arg(aliases=("--envs",))] = 4096
+    """Parallel envs (sharded over all local devices)."""
+    iterations: Annotated[int, tyro.conf.arg(aliases=("--iterations",))] = 1500
+    """PPO iterations (each: rollout, PPO epochs, internal-model updates)."""
+    seed: Annotated[int, tyro.conf.arg(aliases=("--seed",))] = 0
+    model_updates: int = 10
+    """Internal-model gradient steps per iteration (method_numbers: 10)."""
+    model_batch: int = 16
+    """Sequences per internal-model update (method_numbers: 16)."""
+    model_seq_len: int = 64
+    """Model steps per training sequence (method_numbers: 64; 6.4 s at 10 Hz)."""
+    model_buffer_len: int = 64
+    """Model steps kept per env in the ring buffer of recent sequences (>= model_seq_len)."""
+    model_warmup_env_steps: int = 10_000
+    """Internal-model updates start after this many env steps (method_numbers: 10k) and once
+    the buffer holds a full sequence."""
+    feature: ModelFeature = ModelFeature.H_AND_IMAGINED
+    log_every: int = 1
+    checkpoint_every: int = 50
+    """Iterations between checkpoints (and one at the end)."""
+    keep_checkpoints: int = 2
+
+    def __post_init__(self) -> None:
+        if self.num_envs < 1 or self.iterations < 0:
+            raise ValueError("TrainConfig: num_envs must be >= 1 and iterations >= 0")
+        if self.model_buffer_len < self.model_seq_len:
+            raise ValueError("TrainConfig: model_buffer_len must be >= model_seq_len")
+        if self.model_batch > self.num_envs:
+            raise ValueError(
+                f"TrainConfig: model_batch ({self.model_batch}) > num_envs ({self.num_envs}); "
+                "lower --train.model-batch or raise --envs")
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentConfig:
+    """A whole training run."""
+
+    robot: str = "go1"
+    terrain: str = "mixed"
+    """'mixed' (curriculum mix), 'flat', or one tile type (viploco.env.factory.TERRAIN_CHOICES)."""
+    env: EnvConfig = EnvConfig()
+    tiles: TileTerrainConfig = TileTerrainConfig()
+    model: InternalModelConfig = InternalModelConfig()
+    networks: NetworkConfig = NetworkConfig()
+    ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(steps_per_env=25))
+    train: TrainConfig = TrainConfig()
+
+
+def smoke_preset(robot: str = "go1") -> ExperimentConfig:
+    """Finishes on a 2-core CPU in a few minutes: tiny nets, 8 envs, 2 iterations."""
+    return ExperimentConfig(
+        robot=robot,
+        env=EnvConfig(physics=PhysicsConfig()),
+        model=dataclasses.replace(small_model_config(), objective=Objective.VARIATIONAL),
+        networks=small_network_config(),
+        ppo=PPOConfig(steps_per_env=10, num_epochs=1, num_minibatches=2),
+        train=TrainConfig(num_envs=8, iterations=2, model_updates=1, model_batch=4,
+                          model_seq_len=4, model_buffer_len=4, model_warmup_env_steps=0,
+                          checkpoint_every=1),
+    )
+
+
+def quick_preset(robot: str = "go1") -> ExperimentConfig:
+    """A short GPU run: full-size nets, 4096 envs, 300 iterations."""
+    return dataclasses.replace(ExperimentConfig(robot=robot),
+                               train=TrainConfig(iterations=300))
+
+
+def paper_preset(robot: str = "go1") -> ExperimentConfig:
+    """The paper's settings (5k iterations at 4096 envs)."""
+    return dataclasses.replace(ExperimentConfig(robot=robot),
+                               train=TrainConfig(iterations=5000))
+
+
+PRESETS = {"smoke": smoke_preset, "quick": quick_preset, "paper": paper_preset}

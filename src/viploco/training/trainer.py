@@ -1,0 +1,406 @@
+"""One jitted training iteration: rollout with the internal model in the loop, PPO, model updates.
+
+Timing. The policy runs at 50 Hz; the internal model steps every ``model_decimation``
+(= 5) policy steps (10 Hz). A rollout of ``steps_per_env`` policy steps (a multiple of 5)
+is a scan over model steps, each a scan over 5 policy steps:
+
+* at the model step: Alg. 1 (``imagine_augment``) on the current proprio + depth gives
+  the imagined states X and the posterior y; the actor/critic feature sg(h, X) is held
+  for the next 5 policy steps;
+* the env renders depth on the last policy step of each group, so the next model step
+  sees a fresh image (depth at 10 Hz, all envs in lockstep);
+* an env that resets inside a group gets the initial-state feature until the next model
+  step, where its model restarts (``is_first``).
+
+After the rollout: GAE and PPO epochs; the model steps of the rollout are appended to a
+ring buffer of the last ``model_buffer_len`` model steps per env, from which
+``model_updates`` gradient steps are taken on ``model_batch`` sequences of
+``model_seq_len`` steps (once the warm-up is over). Everything is one compiled function;
+Python only runs between iterations.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from viploco import model as im
+from viploco.env.core import LocomotionEnv
+from viploco.env.factory import build_env
+from viploco.env.state import EnvState
+from viploco.training import normalization as rs
+from viploco.training.config import ExperimentConfig, ModelFeature
+from viploco.training.networks import (
+    ActorCriticParams,
+    ObsDims,
+    PolicyObs,
+    actor_dist,
+    critic_value,
+    init_actor_critic,
+)
+from viploco.training.ppo import PPOBatch, compute_gae, make_ppo_optimizer, ppo_update
+
+Array = jax.Array
+
+
+@struct.dataclass
+class ObsNormalizer:
+    """Running statistics of the actor/critic inputs (part of the training state)."""
+
+    proprio: rs.RunningStats
+    """(P,) stats of proprio vectors (applied to every history entry)."""
+    privileged: rs.RunningStats
+    """(D,) stats of the privileged vector."""
+
+
+@struct.dataclass
+class ModelBuffer:
+    """Ring buffer of the last L model steps of every env (time-major (L, B, ...))."""
+
+    proprio: Array
+    depth: Array
+    """(L, B, H, W) uint8, depth quantised from [-0.5, 0.5] to 0..255."""
+    action: Array
+    reward: Array
+    value_target: Array
+    com_state: Array
+    expert_action: Array
+    is_first: Array
+    write: Array
+    """() int32 next write slot."""
+    count: Array
+    """() int32 model steps written so far (saturates at L)."""
+
+
+@struct.dataclass
+class TrainState:
+    """Everything a training run carries between iterations (checkpointed whole)."""
+
+    env: EnvState
+    model_state: im.ModelState
+    """y for the next model step, (B, ...)."""
+    model_prev_action: Array
+    """(B, na) action applied at the previous model step."""
+    is_first: Array
+    """(B,) bool, the next model step starts a new episode."""
+    ac_params: ActorCriticParams
+    ppo_opt: optax.OptState
+    lr: Array
+    model_params: im.InternalModelParams | None
+    model_opt: optax.OptState | None
+    normalizer: ObsNormalizer
+    buffer: ModelBuffer | None
+    key: Array
+    iteration: Array
+    env_steps: Array
+    """() float32 env steps taken so far (float: int32 overflows at paper scale)."""
+
+
+def _quantize(depth: Array) -> Array:
+    return jnp.clip(jnp.round((depth + 0.5) * 255.0), 0, 255).astype(jnp.uint8)
+
+
+def _dequantize(q: Array) -> Array:
+    return q.astype(jnp.float32) / 255.0 - 0.5
+
+
+class Trainer:
+    """Builds the env, the networks and the jitted iteration for one experiment."""
+
+    def __init__(self, cfg: ExperimentConfig, env: LocomotionEnv | None = None) -> None:
+        self.cfg = cfg
+        self.env = env if env is not None else build_env(
+            cfg.robot, cfg.terrain, cfg=cfg.env, tile=cfg.tiles)
+        e = self.env
+        self.decim = e.cfg.model_decimation
+        T = cfg.ppo.steps_per_env
+        if T % self.decim:
+            raise ValueError(
+                f"ppo.steps_per_env ({T}) must be a multiple of env.model_decimation "
+                f"({self.decim}) so that every rollout starts on a model step")
+        self.model_steps = T // self.decim
+        shapes = e.observation_shapes()
+        self.num_actions = e.action_size
+        self.use_model = cfg.train.feature is not ModelFeature.NONE
+        depth_hw = shapes["depth"]
+        if self.use_model and depth_hw == (0, 0):
+            raise ValueError(
+                f"terrain {cfg.terrain!r} has no depth camera; the internal model needs one. "
+                "Train on tiles (--terrain mixed or a type) or use --train.feature none")
+        self.com_dim = shapes["com_state"][0]
+        self.proprio_dim = shapes["proprio"][0]
+        self.model_dims = im.ModelDims(proprio=self.proprio_dim, action=self.num_actions,
+                                       joints=(self.com_dim - 12) // 2,
+                                       depth_hw=depth_hw if self.use_model else (64, 64))
+        horizon = cfg.model.imag_horizon
+        feat_dim = (cfg.model.deter + horizon * self.com_dim) if self.use_model else 1
+        self.obs_dims = ObsDims(proprio=self.proprio_dim, privileged=shapes["privileged"][0],
+                                action=self.num_actions, model_feature=feat_dim,
+                                history_len=shapes["history"][0], scan=shapes["scan"][0])
+        self.net_cfg = dataclasses.replace(cfg.networks, use_model_feature=self.use_model)
+        self.ppo_opt = make_ppo_optimizer(cfg.ppo)
+        self.model_opt = im.make_optimizer(cfg.model) if self.use_model else None
+        self.iteration = jax.jit(self._iteration, donate_argnums=0)
+
+    # ------------------------------------------------------------------ init
+    def init(self, key: Array) -> TrainState:
+        cfg, e = self.cfg, self.env
+        B = cfg.train.num_envs
+        k_env, k_ac, k_model, key = jax.random.split(key, 4)
+        env_state = jax.jit(jax.vmap(e.reset))(jax.random.split(k_env, B))
+        ac = init_actor_critic(k_ac, self.net_cfg, self.obs_dims)
+        model_params = model_opt = buffer = None
+        if self.use_model:
+            model_params = im.init_params(k_model, cfg.model, self.model_dims)
+            model_opt = self.model_opt.init(model_params)
+            buffer = self._empty_buffer(B)
+            y0 = im.initial_state(model_params, B)
+        else:
+            y0 = im.ModelState(h=jnp.zeros((B, 1)), z=jnp.zeros((B, 1)), x=jnp.zeros((B, 1)))
+        return TrainState(
+            env=env_state, model_state=y0, model_prev_action=jnp.zeros((B, self.num_actions)),
+            is_first=jnp.ones((B,), bool), ac_params=ac, ppo_opt=self.ppo_opt.init(ac),
+            lr=jnp.float32(cfg.ppo.learning_rate), model_params=model_params,
+            model_opt=model_opt,
+            normalizer=ObsNormalizer(rs.RunningStats.init(self.proprio_dim),
+                                     rs.RunningStats.init(self.obs_dims.privileged)),
+            buffer=buffer, key=key, iteration=jnp.zeros((), jnp.int32),
+            env_steps=jnp.zeros((), jnp.float32))
+
+    def _empty_buffer(self, B: int) -> ModelBuffer:
+        L = self.cfg.train.model_buffer_len
+        H, W = self.model_dims.depth_hw
+        z = lambda *s: jnp.zeros((L, B, *s))  # noqa: E731
+        return ModelBuffer(
+            proprio=z(self.proprio_dim), depth=jnp.zeros((L, B, H, W), jnp.uint8),
+            action=z(self.num_actions), reward=z(), value_target=z(), com_state=z(self.com_dim),
+            expert_action=z(self.num_actions), is_first=jnp.zeros((L, B), bool),
+            write=jnp.zeros((), jnp.int32), count=jnp.zeros((), jnp.int32))
+
+    # ------------------------------------------------------------------ helpers
+    def policy_obs(self, normalizer: ObsNormalizer, env_state: EnvState,
+                   feature: Array) -> PolicyObs:
+        o = env_state.obs
+        cmd = env_state.info.command * jnp.array([1.0, 1.0, self.env.cfg.ang_vel_scale])
+        return PolicyObs(
+            history=rs.normalize(normalizer.proprio, o.history),
+            command=cmd,
+            model_feature=jax.lax.stop_gradient(feature),
+            privileged=rs.normalize(normalizer.privileged, o.privileged),
+            scan=o.scan)
+
+    def model_feature(self, y: im.ModelState, X: Array) -> Array:
+        """(B, F) feature sg(h, X) for the actor/critic (per cfg.train.feature)."""
+        B = y.h.shape[0]
+        if not self.use_model:
+            return jnp.zeros((B, 1))
+        X = X.reshape(B, -1)
+        if self.cfg.train.feature is ModelFeature.H_ONLY:
+            X = jnp.zeros_like(X)
+        return jax.lax.stop_gradient(jnp.concatenate([y.h, X], axis=-1))
+
+    def initial_feature(self, params: im.InternalModelParams | None, B: int) -> Array:
+        if not self.use_model:
+            return jnp.zeros((B, 1))
+        y0 = im.initial_state(params, B)
+        return self.model_feature(y0, jnp.zeros((B, self.cfg.model.imag_horizon, self.com_dim)))
+
+    # ------------------------------------------------------------------ iteration
+    def _iteration(self, ts: TrainState) -> tuple[TrainState, dict[str, Array]]:
+        cfg, e = self.cfg, self.env
+        B = cfg.train.num_envs
+        key, k_roll, k_ppo, k_model = jax.random.split(ts.key, 4)
+        step_env = jax.vmap(e.step, in_axes=(0, 0, None))
+        feat0 = self.initial_feature(ts.model_params, B)
+
+        def model_step(carry, k):
+            env_state, y, prev_a, is_first = carry
+            k_im, k_pol = jax.random.split(k)
+            o = env_state.obs
+            if self.use_model:
+                X, y = im.imagine_augment(ts.model_params, y, prev_a, o.proprio, o.depth,
+                                          is_first, None, k_im)
+                feat = self.model_feature(y, X)
+            else:
+                feat = feat0
+            m_obs = (o.proprio, o.depth, o.com_state, is_first)
+
+            def policy_step(c, inp):
+                env_state, feat, first_next, r_sum, a0, a0_mean = c
+                j, kk = inp
+                pobs = self.policy_obs(ts.normalizer, env_state, feat)
+                dist = actor_dist(ts.ac_params, pobs)
+                a = dist.sample(seed=kk)
+                logp = dist.log_prob(a)
+                v = critic_value(ts.ac_params, pobs)
+                a0 = jnp.where(j == 0, a, a0)
+                a0_mean = jnp.where(j == 0, dist.mean(), a0_mean)
+                nxt = step_env(env_state, a, j == self.decim - 1)
+                done = nxt.done
+                feat = jnp.where(done[:, None], feat0, feat)
+                tr = dict(obs=pobs, action=a, logp=logp, value=v, reward=nxt.reward,
+                          done=nxt.terminated, trunc=nxt.truncated,
+                          lin_vel=env_state.obs.privileged[:, :3], metrics=nxt.metrics,
+                          proprio_raw=env_state.obs.proprio, priv_raw=env_state.obs.privileged)
+                return (nxt, feat, first_next | done, r_sum + nxt.reward, a0, a0_mean), tr
+
+            zeros_a = jnp.zeros((B, self.num_actions))
+            c0 = (env_state, feat, jnp.zeros((B,), bool), jnp.zeros((B,)), zeros_a, zeros_a)
+            (env_state, _, first_next, r_sum, a0, a0_mean), trs = jax.lax.scan(
+                policy_step, c0, (jnp.arange(self.decim), jax.random.split(k_pol, self.decim)))
+            m = dict(proprio=m_obs[0], depth=m_obs[1], com_state=m_obs[2], is_first=m_obs[3],
+                     action=a0, expert_action=a0_mean, reward=r_sum)
+            return (env_state, y, a0, first_next), (trs, m)
+
+        carry0 = (ts.env, ts.model_state, ts.model_prev_action, ts.is_first)
+        (env_state, y, prev_a, is_first), (trs, ms) = jax.lax.scan(
+            model_step, carry0, jax.random.split(k_roll, self.model_steps))
+        rate_metrics = self._feature_rate(trs) if self.use_model else {}
+        # (K, 5, B, ...) -> (T, B, ...)
+        trs = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), trs)
+
+        # --- PPO
+        last_feat = feat0 if not self.use_model else self._held_feature(trs, feat0)
+        last_v = critic_value(ts.ac_params, self.policy_obs(ts.normalizer, env_state, last_feat))
+        adv, returns = compute_gae(trs["reward"], trs["value"], trs["done"], last_v,
+                                   cfg.ppo.gamma, cfg.ppo.gae_lambda, trs["trunc"])
+        batch = PPOBatch(obs=trs["obs"], actions=trs["action"], old_log_probs=trs["logp"],
+                         old_values=trs["value"], advantages=adv, returns=returns,
+                         true_lin_vel=trs["lin_vel"])
+        ac, ppo_opt, lr, ppo_metrics = ppo_update(ts.ac_params, ts.ppo_opt, ts.lr, batch, k_ppo,
+                                                  cfg.ppo)
+        normalizer = ObsNormalizer(rs.update(ts.normalizer.proprio, trs["proprio_raw"]),
+                                   rs.update(ts.normalizer.privileged, trs["priv_raw"]))
+
+        # --- internal model
+        model_params, model_opt, buffer = ts.model_params, ts.model_opt, ts.buffer
+        model_metrics: dict[str, Array] = {}
+        env_steps = ts.env_steps + B * cfg.ppo.steps_per_env
+        if self.use_model:
+            ms["value_target"] = returns[:: self.decim]
+            buffer = self._append(buffer, ms)
+            model_params, model_opt, model_metrics = self._model_updates(
+                model_params, model_opt, buffer, env_steps, k_model)
+
+        metrics = {k: jnp.mean(v) for k, v in trs["metrics"].items()
+                   if k.startswith("reward/")}
+        done_count = jnp.sum(trs["metrics"]["episode/done"])
+        for k in ("return", "length", "distance", "terminated"):
+            metrics[f"episode/{k}"] = (jnp.sum(trs["metrics"][f"episode/{k}"])
+                                       / jnp.maximum(done_count, 1.0))
+        metrics["episode/count"] = done_count
+        metrics["train/reward_per_step"] = jnp.mean(trs["reward"])
+        metrics.update({f"ppo/{k}": v for k, v in ppo_metrics.items()})
+        metrics.update(model_metrics)
+        metrics.update(rate_metrics)
+        metrics.update(self._terrain_metrics(env_state))
+        new = ts.replace(env=env_state, model_state=y, model_prev_action=prev_a,
+                         is_first=is_first, ac_params=ac, ppo_opt=ppo_opt, lr=lr,
+                         model_params=model_params, model_opt=model_opt, normalizer=normalizer,
+                         buffer=buffer, key=key, iteration=ts.iteration + 1, env_steps=env_steps)
+        return new, metrics
+
+    @staticmethod
+    def _feature_rate(trs: dict[str, Any]) -> dict[str, Array]:
+        """Check of the 10 Hz rate: how much the actor's model feature moved between
+        consecutive policy steps inside a group (must be 0 except after a reset) and across
+        model steps (> 0 once the model is trained)."""
+        f = trs["obs"].model_feature  # (K, 5, B, F)
+        done = (trs["done"] | trs["trunc"]).astype(f.dtype)  # (K, 5, B)
+        within = jnp.sum(jnp.abs(f[:, 1:] - f[:, :-1]), axis=-1) * (1.0 - done[:, :-1])
+        across = jnp.sum(jnp.abs(f[1:, 0] - f[:-1, -1]), axis=-1)
+        return {"model/feature_change_within_group": jnp.mean(within),
+                "model/feature_change_at_model_step": jnp.mean(across) if f.shape[0] > 1
+                else jnp.zeros(())}
+
+    def _held_feature(self, trs: dict[str, Any], feat0: Array) -> Array:
+        # The feature the actor would use at the next step: the last one of the rollout (the
+        # rollout ends on a group boundary, so the next step is a model step; using the held
+        # feature for the bootstrap value is the standard approximation).
+        return trs["obs"].model_feature[-1]
+
+    def _append(self, buf: ModelBuffer, ms: dict[str, Array]) -> ModelBuffer:
+        L = self.cfg.train.model_buffer_len
+        K = self.model_steps
+        idx = (buf.write + jnp.arange(K)) % L
+
+        def put(dst, src):
+            return dst.at[idx].set(src.astype(dst.dtype))
+
+        return buf.replace(
+            proprio=put(buf.proprio, ms["proprio"]), depth=put(buf.depth, _quantize(ms["depth"])),
+            action=put(buf.action, ms["action"]), reward=put(buf.reward, ms["reward"]),
+            value_target=put(buf.value_target, ms["value_target"]),
+            com_state=put(buf.com_state, ms["com_state"]),
+            expert_action=put(buf.expert_action, ms["expert_action"]),
+            is_first=put(buf.is_first, ms["is_first"]),
+            write=(buf.write + K) % L, count=jnp.minimum(buf.count + K, L))
+
+    def _sample_sequences(self, buf: ModelBuffer, key: Array) -> im.ModelBatch:
+        tc = self.cfg.train
+        L, S = tc.model_buffer_len, tc.model_seq_len
+        k_env, k_start = jax.random.split(key)
+        envs = jax.random.choice(k_env, tc.num_envs, (tc.model_batch,), replace=False)
+        # chronological start: the oldest slot is `write` once the buffer is full
+        start = buf.write + jax.random.randint(k_start, (), 0, L - S + 1)
+        t_idx = (start + jnp.arange(S)) % L
+
+        def take(a):
+            return a[t_idx][:, envs]
+
+        first = take(buf.is_first).at[0].set(True)  # a sequence starts from the initial state
+        return im.ModelBatch(
+            proprio=take(buf.proprio), depth=_dequantize(take(buf.depth)),
+            action=take(buf.action), reward=take(buf.reward),
+            value_target=take(buf.value_target), com_state=take(buf.com_state),
+            expert_action=take(buf.expert_action), is_first=first)
+
+    def _model_updates(self, params, opt, buf: ModelBuffer, env_steps: Array, key: Array):
+        tc = self.cfg.train
+        ready = (buf.count >= tc.model_buffer_len) & (env_steps >= tc.model_warmup_env_steps)
+
+        def train(args):
+            params, opt = args
+
+            def one(c, k):
+                p, o = c
+                k_s, k_l = jax.random.split(k)
+                batch = self._sample_sequences(buf, k_s)
+                p, o, met = im.train_step(p, o, batch, k_l, self.cfg.model)
+                return (p, o), met
+
+            (params, opt), mets = jax.lax.scan(one, (params, opt),
+                                               jax.random.split(key, tc.model_updates))
+            return params, opt, jax.tree.map(jnp.mean, mets)
+
+        shapes = jax.eval_shape(train, (params, opt))[2]
+
+        def skip(args):
+            params, opt = args
+            return params, opt, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+        params, opt, mets = jax.lax.cond(ready, train, skip, (params, opt))
+        mets = dict(mets)
+        mets["model/active"] = ready.astype(jnp.float32)
+        return params, opt, mets
+
+    def _terrain_metrics(self, env_state: EnvState) -> dict[str, Array]:
+        terrain = env_state.info.terrain
+        if not hasattr(terrain, "terrain_type"):
+            return {}
+        from viploco.terrain.types import TerrainType
+
+        out = {}
+        levels = terrain.level.astype(jnp.float32)
+        out["terrain/mean_level"] = jnp.mean(levels)
+        for t in TerrainType:
+            mask = (terrain.terrain_type == t).astype(jnp.float32)
+            n = jnp.sum(mask)
+            out[f"terrain/level_{t.name.lower()}"] = jnp.where(
+                n > 0, jnp.sum(mask * levels) / jnp.maximum(n, 1.0), jnp.nan)
+        return out
