@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
+from jax.sharding import NamedSharding, PartitionSpec
 
 from viploco import model as im
 from viploco.env.core import LocomotionEnv
@@ -35,6 +36,7 @@ from viploco.env.factory import build_env
 from viploco.env.state import EnvState
 from viploco.training import normalization as rs
 from viploco.training.config import ExperimentConfig, ModelFeature
+from viploco.training.distributed import ENV_AXIS, make_mesh, replicated
 from viploco.training.networks import (
     ActorCriticParams,
     ObsDims,
@@ -162,7 +164,7 @@ class Trainer:
             y0 = im.initial_state(model_params, B)
         else:
             y0 = im.ModelState(h=jnp.zeros((B, 1)), z=jnp.zeros((B, 1)), x=jnp.zeros((B, 1)))
-        return TrainState(
+        ts = TrainState(
             env=env_state, model_state=y0, model_prev_action=jnp.zeros((B, self.num_actions)),
             is_first=jnp.ones((B,), bool), ac_params=ac, ppo_opt=self.ppo_opt.init(ac),
             lr=jnp.float32(cfg.ppo.learning_rate), model_params=model_params,
@@ -171,6 +173,36 @@ class Trainer:
                                      rs.RunningStats.init(self.obs_dims.privileged)),
             buffer=buffer, key=key, iteration=jnp.zeros((), jnp.int32),
             env_steps=jnp.zeros((), jnp.float32))
+        return self.place(ts)
+
+    def place(self, ts: TrainState) -> TrainState:
+        """Shard the per-env parts of the state over all devices (env axis), replicate the rest.
+
+        On one device this only commits the arrays; with several, the jitted iteration runs
+        SPMD over the ``envs`` mesh axis (GSPMD inserts the collectives: PPO/model losses and
+        normalisation statistics reduce over all envs). Multi-host: call
+        ``jax.distributed.initialize()`` first; the mesh then spans every host's devices.
+        """
+        mesh = make_mesh()
+        n = mesh.devices.size
+        if self.cfg.train.num_envs % n:
+            raise ValueError(f"num_envs ({self.cfg.train.num_envs}) must be divisible by the "
+                             f"{n} devices; change --envs")
+        by_env = NamedSharding(mesh, PartitionSpec(ENV_AXIS))
+        by_env_t = NamedSharding(mesh, PartitionSpec(None, ENV_AXIS))
+        rep = replicated(mesh)
+        put = lambda tree, sh: jax.device_put(tree, sh)  # noqa: E731
+        buffer = ts.buffer
+        if buffer is not None:
+            buffer = jax.tree.map(lambda a: put(a, by_env_t if a.ndim >= 2 else rep), buffer)
+        return ts.replace(
+            env=put(ts.env, by_env), model_state=put(ts.model_state, by_env),
+            model_prev_action=put(ts.model_prev_action, by_env),
+            is_first=put(ts.is_first, by_env), buffer=buffer,
+            ac_params=put(ts.ac_params, rep), ppo_opt=put(ts.ppo_opt, rep), lr=put(ts.lr, rep),
+            model_params=put(ts.model_params, rep), model_opt=put(ts.model_opt, rep),
+            normalizer=put(ts.normalizer, rep), key=put(ts.key, rep),
+            iteration=put(ts.iteration, rep), env_steps=put(ts.env_steps, rep))
 
     def _empty_buffer(self, B: int) -> ModelBuffer:
         L = self.cfg.train.model_buffer_len

@@ -1,0 +1,514 @@
+"""Constrained infinite-horizon MPPI (paper Alg. 2, objective Eq. 3), model-agnostic.
+
+The planner sees the internal model only through :class:`PlannerModel`, a frozen bundle of
+pure callables (step, reward, value, CoM-state read-out, expert policy). One call of
+:func:`plan` does, from the model state ``y0``:
+
+1. **Policy warm start.** Roll the expert actor out in the model for ``policy_samples``
+   trajectories (the first one with ``policy_mean`` if ``include_policy_mean``), giving
+   (μ_RL, σ_RL) = per-step mean/std of their actions.
+2. **Temporal momentum.** (μ_0, σ_0) = α · shift(μ_prev, σ_prev) + (1 − α) · (μ_RL, σ_RL),
+   where ``shift`` drops the ``shift_steps`` executed steps of the previous plan and fills
+   the tail with the policy's rows. First call (``has_prev`` False): (μ_RL, σ_RL).
+3. **N iterations.** Candidates = ``num_samples`` Gaussian sequences N(μ, σ) clipped to the
+   action bounds + the current mean + the fixed set (policy trajectories and the shifted
+   previous mean). Each candidate is rolled out in the model; its return is
+   Σ_k γ^k r(y_k, a_k) + γ^H V(y_H) and its violation Σ_k c(x_{k+1}, a_k) (hinge sum of
+   :func:`constraint_violation` on the predicted kinodynamic state after each action).
+   Elites (Deb's feasibility rules): feasible candidates by return first, then infeasible
+   ones by violation. Weights w = exp(temperature · (R − R_max)) on the feasible elites and 0
+   on the infeasible fillers; if *no* candidate is feasible, the ``num_elites``
+   least-violating ones get weights exp(−infeasible_temperature · (v − v_min)) (uniform by
+   default) so the distribution moves towards the feasible set. Weighted refit, then
+   (μ, σ) ← β · (μ, σ) + (1 − β) · fit with β = ``iteration_momentum`` (the paper's β is
+   1 − ours), σ clipped to [std_min, std_max].
+4. **Output.** The first action of the final mean. If that mean is infeasible while a
+   better candidate by Deb's rules was seen (``fallback_to_best``), that candidate's first
+   action is applied instead (the plan state keeps the mean).
+
+Expectation over the stochastic latent (paper footnote): every candidate is rolled out with
+``latent_samples`` step-key sequences; returns are averaged, violations take the max
+(a candidate is feasible only if it is feasible under every sampled latent path). The same
+step keys are used for every candidate within a call (common random numbers), so candidates
+are compared on equal noise; reward/value callables may themselves return expectations.
+
+With ``num_samples == 0`` the planner reduces to the policy: no iterations, no momentum; the
+plan is the weighted fit of the policy trajectories (a feasibility filter over them). With
+``policy_samples == 1`` and ``include_policy_mean`` the action equals ``policy_mean(y0)``.
+
+Planning rate
+-------------
+The internal model steps at 10 Hz (it is what advances ``y``), the expert actor at 50 Hz.
+Recommended: **re-plan once per model step (10 Hz)**, i.e. every time the model state
+advances with a new observation, with ``shift_steps = 1``, and hold the planned model-level
+action target for the 5 policy steps in between. Reasons: between model steps ``y0`` does not
+change, so a 50 Hz re-plan would re-solve the same problem (gaining only extra iterations on
+it) and the one-step shift of the previous plan would be wrong (it would advance the plan by
+a whole 0.1 s model step every 0.02 s); and one plan per 100 ms leaves the 20–25 ms
+planner latency the paper reports far inside the budget, so M, N or ``latent_samples`` can
+be raised instead. The cost is reactivity: a disturbance that arrives between model steps is
+only seen by the planner at the next model step (up to 100 ms late), while the 50 Hz actor
+would react within 20 ms. The paper's 40–50 Hz figure is a planner *throughput*, not a
+requirement that it run at the policy rate; if a controller wants 50 Hz re-planning anyway,
+call :func:`plan` with ``shift_steps = 0`` on the policy steps that do not advance the model
+(pure refinement of the same problem with fresh keys) and ``shift_steps = 1`` on those that
+do.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from viploco.planning.constraints import ConstraintLimits, constraint_violation
+
+Params = Any
+"""Model parameters (any pytree)."""
+ModelState = Any
+"""Model state y (any pytree, unbatched)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerModel:
+    """What the planner needs from the internal model: pure, unbatched callables.
+
+    Frozen and hashable (functions hash by identity): build it once per model and reuse the
+    same object, or every new instance triggers a new jit compilation.
+    """
+
+    step: Callable[[Params, ModelState, jax.Array, jax.Array], ModelState]
+    """``step(params, y, action (na,), key) -> y_next``: one prior (imagination) model step."""
+    reward: Callable[[Params, ModelState, jax.Array], jax.Array]
+    """``reward(params, y, action (na,)) -> ()``: (expected) reward of taking action at y."""
+    value: Callable[[Params, ModelState], jax.Array]
+    """``value(params, y) -> ()``: (expected) value of y, the infinite-horizon tail."""
+    com_state: Callable[[ModelState], jax.Array]
+    """``com_state(y) -> (dx,)``: kinodynamic state x predicted at y."""
+    policy: Callable[[Params, ModelState, jax.Array], jax.Array]
+    """``policy(params, y, key) -> (na,)``: sample of the expert actor rolled out in the model."""
+    policy_mean: Callable[[Params, ModelState], jax.Array]
+    """``policy_mean(params, y) -> (na,)``: mean action of the expert actor."""
+
+
+@dataclasses.dataclass(frozen=True)
+class MPPIConfig:
+    """Constrained MPPI settings (method_numbers.md "Planner"; defaults from the public code).
+
+    Hashable: it is a static argument of the jitted planner.
+    """
+
+    horizon: int = 8
+    """H, planned model steps (8 × 0.1 s = 0.8 s)."""
+    iterations: int = 6
+    """N, MPPI refits per call."""
+    num_samples: int = 500
+    """M, Gaussian action sequences per iteration (0: the planner is the policy)."""
+    policy_samples: int = 20
+    """M_π, expert-actor trajectories rolled out in the model (>= 1)."""
+    num_elites: int = 100
+    """K, elite set size (capped at the number of candidates)."""
+    temperature: float = 0.1
+    """Inverse temperature of the weights w = exp(temperature · (R − R_max)) [1/return]."""
+    iteration_momentum: float = 0.1
+    """β: (μ, σ) ← β · old + (1 − β) · elite fit (paper Alg. 2 uses β for 1 − this)."""
+    temporal_momentum: float = 0.5
+    """α: weight of the shifted previous plan in the warm start (paper gives no number)."""
+    shift_steps: int = 1
+    """Model steps the previous plan is advanced by before blending (see "Planning rate")."""
+    std_min: float = 0.005
+    """Lower clip of σ."""
+    init_std_floor: float = 0.0
+    """Lower bound of the warm-start σ_0 (0: as the policy samples give it). Raise it when the
+    actor's rollouts are near-deterministic, or the Gaussian samples barely explore."""
+    std_max: float = 2.0
+    """Upper clip of σ."""
+    discount: float = 0.99
+    """γ of the return Σ γ^k r_k + γ^H V_H."""
+    latent_samples: int = 1
+    """Step-key sequences per candidate; returns are averaged over them (footnote of Alg. 2)."""
+    use_constraints: bool = True
+    """False: every candidate counts as feasible (violations are still reported)."""
+    feasibility_tol: float = 0.0
+    """A candidate is feasible iff its summed violation <= this."""
+    infeasible_temperature: float = 0.0
+    """When nothing is feasible: weights exp(−this · (v − v_min)) on the least-violating
+    elites (0: uniform) [1/violation unit]."""
+    include_policy_mean: bool = True
+    """The first policy trajectory follows ``policy_mean`` instead of sampling."""
+    include_mean_candidates: bool = True
+    """Add the current mean (each iteration) and the shifted previous mean as candidates."""
+    fallback_to_best: bool = True
+    """Apply the best candidate (Deb's rules) when the final mean is infeasible and worse."""
+
+    def __post_init__(self) -> None:
+        ints = dict(horizon=1, iterations=1, num_samples=0, policy_samples=1, num_elites=1,
+                    latent_samples=1, shift_steps=0)
+        for name, low in ints.items():
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < low:
+                raise ValueError(f"MPPIConfig.{name} must be an int >= {low}, got {v!r}.")
+        if self.shift_steps > self.horizon:
+            raise ValueError(
+                f"MPPIConfig.shift_steps ({self.shift_steps}) exceeds horizon ({self.horizon}).")
+        for name in ("iteration_momentum", "temporal_momentum"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"MPPIConfig.{name} must be in [0, 1], got {v}.")
+        if not 0.0 < self.std_min <= self.std_max:
+            raise ValueError(
+                f"MPPIConfig needs 0 < std_min <= std_max, got {self.std_min}, {self.std_max}.")
+        if self.init_std_floor < 0:
+            raise ValueError(f"MPPIConfig.init_std_floor must be >= 0, got {self.init_std_floor}.")
+        if self.temperature < 0 or self.infeasible_temperature < 0:
+            raise ValueError("MPPIConfig temperatures must be >= 0.")
+        if not 0.0 < self.discount <= 1.0:
+            raise ValueError(f"MPPIConfig.discount must be in (0, 1], got {self.discount}.")
+
+
+@struct.dataclass
+class PlanState:
+    """Planner memory carried between control steps (one robot; add a leading B to batch)."""
+
+    mean: jax.Array
+    """(H, na) mean action sequence of the last plan."""
+    std: jax.Array
+    """(H, na) std of the last plan."""
+    has_prev: jax.Array
+    """() bool; False before the first plan (warm start from the policy alone)."""
+
+
+def init_plan_state(cfg: MPPIConfig, num_actions: int) -> PlanState:
+    """Empty planner memory (``has_prev`` False)."""
+    shape = (cfg.horizon, num_actions)
+    return PlanState(mean=jnp.zeros(shape, jnp.float32),
+                     std=jnp.full(shape, cfg.std_max, jnp.float32),
+                     has_prev=jnp.array(False))
+
+
+# --------------------------------------------------------------------------------------------
+# Pieces (public for testing)
+
+
+def shift_plan(prev: jax.Array, fill: jax.Array, steps: int) -> jax.Array:
+    """Advance an (H, na) plan by ``steps`` rows; the freed tail rows come from ``fill``.
+
+    ``out[k] = prev[k + steps]`` for ``k < H − steps`` and ``out[k] = fill[k]`` after.
+    """
+    h = prev.shape[0]
+    if steps == 0:
+        return prev
+    return jnp.concatenate([prev[steps:], fill[h - steps:]], axis=0)
+
+
+def warm_start(plan_state: PlanState, mu_rl: jax.Array, sigma_rl: jax.Array,
+               cfg: MPPIConfig) -> tuple[jax.Array, jax.Array]:
+    """Initial (μ_0, σ_0): α · shifted previous plan + (1 − α) · policy, or the policy alone."""
+    a = cfg.temporal_momentum
+    mu_prev = shift_plan(plan_state.mean, mu_rl, cfg.shift_steps)
+    sd_prev = shift_plan(plan_state.std, sigma_rl, cfg.shift_steps)
+    mu0 = jnp.where(plan_state.has_prev, a * mu_prev + (1.0 - a) * mu_rl, mu_rl)
+    sd0 = jnp.where(plan_state.has_prev, a * sd_prev + (1.0 - a) * sigma_rl, sigma_rl)
+    return mu0, jnp.clip(jnp.maximum(sd0, cfg.init_std_floor), cfg.std_min, cfg.std_max)
+
+
+def _deb_better(r_a, v_a, f_a, r_b, v_b, f_b) -> jax.Array:
+    """Deb's feasibility rules: is a strictly better than b?"""
+    return (f_a & ~f_b) | ((f_a == f_b) & jnp.where(f_a, r_a > r_b, v_a < v_b))
+
+
+def _feasible(violations: jax.Array, cfg: MPPIConfig) -> jax.Array:
+    if not cfg.use_constraints:
+        return jnp.ones(violations.shape, bool)
+    return violations <= cfg.feasibility_tol
+
+
+def select_elites(returns: jax.Array, violations: jax.Array, num_elites: int,
+                  cfg: MPPIConfig) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Elite indices and normalised weights (see module docstring, step 3).
+
+    Args:
+      returns: (C,) candidate returns.
+      violations: (C,) candidate violations (>= 0).
+      num_elites: K <= C (static).
+    Returns:
+      idx (K,) elite indices, best first; weights (K,) summing to 1; number of feasible
+      candidates ().
+    """
+    returns = jnp.nan_to_num(returns, nan=-1e30, neginf=-1e30, posinf=1e30)
+    violations = jnp.nan_to_num(violations, nan=1e30, posinf=1e30)
+    feas = _feasible(violations, cfg)
+    primary = (~feas).astype(jnp.int32)                    # feasible first
+    secondary = jnp.where(feas, -returns, violations)      # best return / least violation
+    order = jnp.lexsort((secondary, primary))
+    idx = order[:num_elites]
+    r, v, f = returns[idx], violations[idx], feas[idx]
+    n_feas = jnp.sum(feas)
+    w_feas = jnp.where(f, jnp.exp(cfg.temperature * jnp.minimum(r - r[0], 0.0)), 0.0)
+    w_inf = jnp.exp(-cfg.infeasible_temperature * jnp.maximum(v - v[0], 0.0))
+    w = jnp.where(n_feas > 0, w_feas, w_inf)
+    return idx, w / jnp.sum(w), n_feas
+
+
+def fit_gaussian(actions: jax.Array, idx: jax.Array,
+                 weights: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Weighted mean and std (H, na) of ``actions[idx]`` ((C, H, na) candidates)."""
+    e = actions[idx]
+    w = weights[:, None, None]
+    mu = jnp.sum(w * e, axis=0)
+    sd = jnp.sqrt(jnp.sum(w * (e - mu) ** 2, axis=0))
+    return mu, sd
+
+
+def _weighted(w: jax.Array, values: jax.Array) -> jax.Array:
+    """Σ w·values, with zero-weight entries ignored even when they are ±inf."""
+    return jnp.sum(jnp.where(w > 0, w * values, 0.0))
+
+
+# --------------------------------------------------------------------------------------------
+# Rollouts
+
+
+def _clip(a: jax.Array, limits: ConstraintLimits) -> jax.Array:
+    return jnp.clip(a, limits.action_low, limits.action_high)
+
+
+def _split_grid(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+    n = 1
+    for s in shape:
+        n *= s
+    keys = jax.random.split(key, n)
+    return keys.reshape(shape + keys.shape[1:])
+
+
+def _rollout(params: Params, y0: ModelState, actions: jax.Array, step_keys: jax.Array,
+             model: PlannerModel, limits: ConstraintLimits,
+             cfg: MPPIConfig) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Open-loop rollout of (H, na) actions: (return (), violation (), x (H+1, dx))."""
+
+    def body(carry, inp):
+        y, disc, ret, viol = carry
+        a, k = inp
+        r = jnp.reshape(model.reward(params, y, a), ())
+        y1 = model.step(params, y, a, k)
+        x1 = model.com_state(y1)
+        v = constraint_violation(x1, a, limits)
+        return (y1, disc * cfg.discount, ret + disc * r, viol + v), x1
+
+    init = (y0, jnp.float32(1.0), jnp.float32(0.0), jnp.float32(0.0))
+    (y_h, disc_h, ret, viol), xs = jax.lax.scan(body, init, (actions, step_keys))
+    ret = ret + disc_h * jnp.reshape(model.value(params, y_h), ())
+    xs = jnp.concatenate([model.com_state(y0)[None], xs], axis=0)
+    return ret, viol, xs
+
+
+def evaluate(params: Params, y0: ModelState, actions: jax.Array, step_keys: jax.Array,
+             model: PlannerModel, limits: ConstraintLimits,
+             cfg: MPPIConfig) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Score (C, H, na) candidates under (L, H) step keys.
+
+    Returns: returns (C,) mean over L; violations (C,) max over L; x (C, H+1, dx) mean over L.
+    """
+    per_latent = jax.vmap(_rollout, in_axes=(None, None, None, 0, None, None, None))
+    per_cand = jax.vmap(per_latent, in_axes=(None, None, 0, None, None, None, None))
+    ret, viol, xs = per_cand(params, y0, actions, step_keys, model, limits, cfg)
+    return ret.mean(axis=1), viol.max(axis=1), xs.mean(axis=1)
+
+
+def policy_rollouts(params: Params, y0: ModelState, step_keys: jax.Array, key: jax.Array,
+                    model: PlannerModel, limits: ConstraintLimits,
+                    cfg: MPPIConfig) -> jax.Array:
+    """(M_π, H, na) expert-actor action sequences, closed loop in the model (clipped).
+
+    All trajectories use the same (H,) ``step_keys`` (the first latent path of the call), so
+    with ``latent_samples == 1`` their evaluation replays exactly the states the actor saw.
+    """
+
+    def one(pol_keys: jax.Array, use_mean: bool) -> jax.Array:
+        def body(y, ks):
+            sk, pk = ks
+            a = model.policy_mean(params, y) if use_mean else model.policy(params, y, pk)
+            a = _clip(jnp.asarray(a, jnp.float32), limits)
+            return model.step(params, y, a, sk), a
+
+        _, acts = jax.lax.scan(body, y0, (step_keys, pol_keys))
+        return acts
+
+    n_mean = 1 if cfg.include_policy_mean else 0
+    n_sampled = cfg.policy_samples - n_mean
+    pol_keys = _split_grid(key, (cfg.policy_samples, cfg.horizon))
+    parts = []
+    if n_mean:
+        parts.append(one(pol_keys[0], True)[None])
+    if n_sampled:
+        parts.append(jax.vmap(lambda k: one(k, False))(pol_keys[n_mean:]))
+    return jnp.concatenate(parts, axis=0)
+
+
+# --------------------------------------------------------------------------------------------
+# The planner
+
+
+def plan(params: Params, plan_state: PlanState, y0: ModelState, key: jax.Array,
+         model: PlannerModel, limits: ConstraintLimits,
+         cfg: MPPIConfig) -> tuple[jax.Array, PlanState, dict[str, jax.Array]]:
+    """One control step of constrained MPPI from model state ``y0`` (one robot).
+
+    Pure and jittable (``model``, ``limits``'s layout and ``cfg`` are static; see
+    :func:`make_plan_fn` for a jitted / vmapped closure).
+
+    Args:
+      params: model parameters (passed through to the callables).
+      plan_state: previous plan (``init_plan_state`` on the first call).
+      y0: current model state (unbatched pytree).
+      key: PRNG key.
+      model: the model callables.
+      limits: constraint bounds.
+      cfg: planner settings.
+    Returns:
+      action (na,): first action of the plan (within the action bounds);
+      plan_state: the final (μ, σ) for the next call, ``has_prev`` True;
+      info: dict of scalars unless noted —
+        ``plan_x`` (H+1, dx) predicted x along the final mean (x_0 first, mean over latents),
+        ``plan_return``, ``plan_violation``, ``plan_feasible`` of the final mean,
+        ``used_fallback`` (the applied action came from the best candidate instead),
+        ``applied_return`` / ``applied_violation`` of the sequence whose first action is
+        applied (the final mean's, or the fallback candidate's),
+        ``num_feasible`` / ``feasible_fraction`` among the last iteration's candidates,
+        ``any_feasible`` (some candidate of the call was feasible),
+        ``return_mean`` / ``return_max`` over the last iteration's candidates,
+        ``elite_return`` / ``elite_violation`` (weighted means over the last elites; the
+        violation is 0 whenever some candidate was feasible), and per iteration
+        ``num_feasible_per_iter`` / ``elite_violation_per_iter`` (N,) ((1,) when M = 0),
+        ``policy_return_mean`` / ``policy_return_max`` over the policy trajectories,
+        ``std_first`` (na,) σ of the first planned action.
+    """
+    h, na = cfg.horizon, limits.action_low.shape[0]
+    if plan_state.mean.shape != (h, na):
+        raise ValueError(
+            f"plan_state.mean has shape {plan_state.mean.shape}, expected (horizon, na) = "
+            f"({h}, {na}); create it with init_plan_state(cfg, na).")
+    k_eval, k_pol, k_iter = jax.random.split(key, 3)
+    step_keys = _split_grid(k_eval, (cfg.latent_samples, h))
+    score = functools.partial(evaluate, params, y0, step_keys=step_keys, model=model,
+                              limits=limits, cfg=cfg)
+
+    pol_actions = policy_rollouts(params, y0, step_keys[0], k_pol, model, limits, cfg)
+    mu_rl = pol_actions.mean(axis=0)
+    sd_rl = jnp.clip(pol_actions.std(axis=0), cfg.std_min, cfg.std_max)
+
+    if cfg.num_samples == 0:
+        # The planner is the policy: select among (and fit to) the policy trajectories only.
+        fixed_a = pol_actions
+        fixed_r, fixed_v, _ = score(fixed_a)
+        k = min(cfg.num_elites, fixed_a.shape[0])
+        idx, w, n_feas = select_elites(fixed_r, fixed_v, k, cfg)
+        mu, sd = fit_gaussian(fixed_a, idx, w)
+        sd = jnp.clip(sd, cfg.std_min, cfg.std_max)
+        best = (fixed_a[idx[0]], fixed_r[idx[0]], fixed_v[idx[0]])
+        last = dict(n_feas=n_feas, n_cand=fixed_r.shape[0], r_mean=fixed_r.mean(),
+                    r_max=fixed_r.max(), elite_r=_weighted(w, fixed_r[idx]),
+                    elite_v=_weighted(w, fixed_v[idx]))
+        per_iter = dict(n_feas=n_feas[None], elite_v=last["elite_v"][None])
+    else:
+        mu0, sd0 = warm_start(plan_state, mu_rl, sd_rl, cfg)
+        fixed_a = pol_actions
+        if cfg.include_mean_candidates:
+            prev = jnp.where(plan_state.has_prev,
+                             shift_plan(plan_state.mean, mu_rl, cfg.shift_steps), mu_rl)
+            fixed_a = jnp.concatenate([fixed_a, prev[None]], axis=0)
+        fixed_r, fixed_v, _ = score(fixed_a)
+        n_new = cfg.num_samples + (1 if cfg.include_mean_candidates else 0)
+        k = min(cfg.num_elites, n_new + fixed_a.shape[0])
+
+        def iteration(carry, it_key):
+            mu, sd, best_a, best_r, best_v = carry
+            eps = jax.random.normal(it_key, (cfg.num_samples, h, na), jnp.float32)
+            new_a = _clip(mu[None] + sd[None] * eps, limits)
+            if cfg.include_mean_candidates:
+                new_a = jnp.concatenate([new_a, mu[None]], axis=0)
+            new_r, new_v, _ = score(new_a)
+            all_a = jnp.concatenate([new_a, fixed_a], axis=0)
+            all_r = jnp.concatenate([new_r, fixed_r])
+            all_v = jnp.concatenate([new_v, fixed_v])
+            idx, w, n_feas = select_elites(all_r, all_v, k, cfg)
+            mu_fit, sd_fit = fit_gaussian(all_a, idx, w)
+            b = cfg.iteration_momentum
+            mu = _clip(b * mu + (1.0 - b) * mu_fit, limits)  # rounding can leave the box
+            sd = jnp.clip(b * sd + (1.0 - b) * sd_fit, cfg.std_min, cfg.std_max)
+            i0 = idx[0]
+            better = _deb_better(all_r[i0], all_v[i0], _feasible(all_v[i0], cfg),
+                                 best_r, best_v, _feasible(best_v, cfg))
+            best_a = jnp.where(better, all_a[i0], best_a)
+            best_r = jnp.where(better, all_r[i0], best_r)
+            best_v = jnp.where(better, all_v[i0], best_v)
+            stats = dict(n_feas=n_feas, r_mean=all_r.mean(), r_max=all_r.max(),
+                         elite_r=_weighted(w, all_r[idx]), elite_v=_weighted(w, all_v[idx]))
+            return (mu, sd, best_a, best_r, best_v), stats
+
+        init = (mu0, sd0, fixed_a[0], jnp.float32(-jnp.inf), jnp.float32(jnp.inf))
+        (mu, sd, best_a, best_r, best_v), stats = jax.lax.scan(
+            iteration, init, jax.random.split(k_iter, cfg.iterations))
+        best = (best_a, best_r, best_v)
+        per_iter = dict(n_feas=stats["n_feas"], elite_v=stats["elite_v"])
+        last = {name: s[-1] for name, s in stats.items()}
+        last["n_cand"] = n_new + fixed_a.shape[0]
+
+    plan_r, plan_v, plan_x = score(mu[None])
+    plan_r, plan_v, plan_x = plan_r[0], plan_v[0], plan_x[0]
+    plan_f = _feasible(plan_v, cfg)
+    best_a, best_r, best_v = best
+    if cfg.fallback_to_best:
+        use_best = ~plan_f & _deb_better(best_r, best_v, _feasible(best_v, cfg),
+                                         plan_r, plan_v, plan_f)
+    else:
+        use_best = jnp.array(False)
+    action = jnp.where(use_best, best_a[0], mu[0])
+    any_feas = plan_f | _feasible(best_v, cfg)  # best = Deb-best of every candidate seen
+    info = dict(
+        plan_x=plan_x, plan_return=plan_r, plan_violation=plan_v, plan_feasible=plan_f,
+        used_fallback=use_best, applied_return=jnp.where(use_best, best_r, plan_r),
+        applied_violation=jnp.where(use_best, best_v, plan_v), num_feasible=last["n_feas"],
+        feasible_fraction=last["n_feas"] / last["n_cand"], any_feasible=any_feas,
+        return_mean=last["r_mean"], return_max=last["r_max"], elite_return=last["elite_r"],
+        elite_violation=last["elite_v"], num_feasible_per_iter=per_iter["n_feas"],
+        elite_violation_per_iter=per_iter["elite_v"],
+        policy_return_mean=fixed_r[:cfg.policy_samples].mean(),
+        policy_return_max=fixed_r[:cfg.policy_samples].max(), std_first=sd[0])
+    new_state = PlanState(mean=mu, std=sd, has_prev=jnp.array(True))
+    return action, new_state, info
+
+
+def _plan_batched(params: Params, plan_state: PlanState, y0: ModelState, key: jax.Array,
+                  model: PlannerModel, limits: ConstraintLimits,
+                  cfg: MPPIConfig) -> tuple[jax.Array, PlanState, dict[str, jax.Array]]:
+    """:func:`plan` vmapped over a leading robot axis B of plan_state, y0 and key."""
+    one = lambda s, y, k: plan(params, s, y, k, model, limits, cfg)  # noqa: E731
+    return jax.vmap(one)(plan_state, y0, key)
+
+
+jit_plan = jax.jit(plan, static_argnames=("model", "cfg"))
+""":func:`plan` jitted with ``model`` and ``cfg`` static (limits traced: new bounds of the same
+shapes reuse the compilation)."""
+
+jit_plan_batched = jax.jit(_plan_batched, static_argnames=("model", "cfg"))
+"""The batched planner (robot axis B first in plan_state / y0 / key), jitted like
+:data:`jit_plan`."""
+
+
+def make_plan_fn(model: PlannerModel, limits: ConstraintLimits, cfg: MPPIConfig,
+                 batched: bool = False, jit: bool = True) -> Callable[..., Any]:
+    """``fn(params, plan_state, y0, key) -> (action, plan_state, info)`` with the static parts
+    bound. ``batched``: vmapped over a leading robot axis of plan_state / y0 / key (params and
+    limits shared). ``jit``: use the module-level jitted planners (compilations are shared by
+    every closure with the same model, cfg and shapes); False gives the plain function, to
+    embed in a larger jitted program."""
+    if jit:
+        base = jit_plan_batched if batched else jit_plan
+    else:
+        base = _plan_batched if batched else plan
+    return functools.partial(base, model=model, limits=limits, cfg=cfg)

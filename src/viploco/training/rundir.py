@@ -1,0 +1,189 @@
+"""Run directories: one folder per training run holding the resolved config and its outputs.
+
+Layout written by the training pieces::
+
+    <out>/config.json      resolved experiment config (this module)
+    <out>/checkpoints/     orbax checkpoints, one folder per step (checkpoint.py)
+    <out>/metrics.jsonl    one JSON line per logged iteration (logging.py)
+    <out>/tb/              TensorBoard event files (logging.py)
+
+Use::
+
+    run_dir = prepare_run_dir(out, config_dict, resume=args.resume,
+                              allowed_to_differ={"train.iterations", "out", "resume"})
+
+A new run refuses a non-empty folder. A resumed run compares the new config with the saved
+one key by key (dotted paths) and refuses to continue when anything outside
+``allowed_to_differ`` changed: a different robot, network size or observation layout would
+make the checkpoint meaningless or unloadable. On refusal nothing is written.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Collection, Mapping
+from pathlib import Path
+from typing import Any
+
+CONFIG_NAME = "config.json"
+_MISSING = "(absent)"
+
+
+class RunDirError(RuntimeError):
+    """The output folder cannot be used as asked (new run into a non-empty folder, or
+    resume of a folder that holds no run)."""
+
+
+class ResumeMismatchError(RuntimeError):
+    """Resuming with a config that differs from the saved one in keys that matter."""
+
+    def __init__(self, run_dir: Path, differences: list[str]) -> None:
+        self.run_dir = run_dir
+        self.differences = differences
+        lines = "\n  ".join(differences)
+        super().__init__(
+            f"Cannot resume {run_dir}: the config differs from the saved "
+            f"{run_dir / CONFIG_NAME} in {len(differences)} key(s) (old -> new):\n  {lines}\n"
+            "Fix: resume with the original flags or start a new --out."
+        )
+
+
+def flatten_config(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Flatten nested mappings into ``{"a.b.c": value}``.
+
+    Lists/tuples are leaf values (compared whole); an empty mapping is kept as the value
+    ``{}`` so that its presence still counts.
+    """
+    flat: dict[str, Any] = {}
+    for key, value in d.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, Mapping) and value:
+            flat.update(flatten_config(value, prefix=f"{dotted}."))
+        else:
+            flat[dotted] = dict(value) if isinstance(value, Mapping) else value
+    return flat
+
+
+def _is_allowed(key: str, allowed: Collection[str]) -> bool:
+    """``key`` is allowed if it equals an allowed key or lies below one (``"train"`` allows
+    ``"train.iterations"``)."""
+    return any(key == a or key.startswith(a + ".") for a in allowed)
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal config values; NaN equals NaN and ``True`` does not equal ``1``."""
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b and isinstance(a, bool) == isinstance(b, bool)
+
+
+def config_diff(old: Mapping[str, Any], new: Mapping[str, Any],
+                allowed: Collection[str] = ()) -> list[str]:
+    """Keys (dotted paths, sorted) whose values differ between ``old`` and ``new``, formatted
+    ``"key: old -> new"``, ignoring keys in (or below) ``allowed``. A key present on one
+    side only shows ``(absent)`` on the other. Empty list = compatible."""
+    f_old, f_new = flatten_config(old), flatten_config(new)
+    out = []
+    for key in sorted(set(f_old) | set(f_new)):
+        if _is_allowed(key, allowed):
+            continue
+        a, b = f_old.get(key, _MISSING), f_new.get(key, _MISSING)
+        if key not in f_old or key not in f_new or not _same(a, b):
+            out.append(f"{key}: {_show(a)} -> {_show(b)}")
+    return out
+
+
+def _show(v: Any) -> str:
+    return v if v == _MISSING else json.dumps(v)
+
+
+def _normalise(config_dict: Mapping[str, Any]) -> dict[str, Any]:
+    """JSON round trip (tuples become lists) so a fresh config compares equal to a loaded
+    one. Raises ``TypeError`` naming the problem if the dict is not JSON-serialisable."""
+    try:
+        text = json.dumps(config_dict, sort_keys=False)
+    except TypeError as e:
+        raise TypeError(
+            f"prepare_run_dir: config_dict is not JSON-serialisable ({e}); convert it with "
+            "dataclasses.asdict and turn paths/enums into strings first."
+        ) from e
+    return json.loads(text)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` via a temporary file in the same folder + ``os.replace``,
+    so readers see either the old or the new file, never a partial one."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_config(run_dir: Path) -> dict[str, Any]:
+    """The config saved in ``run_dir/config.json``."""
+    path = Path(run_dir) / CONFIG_NAME
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise RunDirError(
+            f"{run_dir} holds no {CONFIG_NAME}, so there is no run to resume there. "
+            "Fix: drop --resume to start a new run, or point --out at an existing run."
+        ) from None
+    except json.JSONDecodeError as e:
+        raise RunDirError(
+            f"{path} is not valid JSON ({e}); the run cannot be resumed safely. "
+            "Fix: restore the file by hand or start a new --out."
+        ) from e
+
+
+def prepare_run_dir(out: Path, config_dict: Mapping[str, Any], resume: bool,
+                    allowed_to_differ: Collection[str] = ()) -> Path:
+    """Create (new run) or validate (resume) the run folder and return its absolute path.
+
+    New run (``resume=False``): ``out`` must not exist or be empty; it is created and
+    ``config.json`` is written atomically.
+    Resume: ``out/config.json`` must exist and match ``config_dict`` on every key not in
+    ``allowed_to_differ`` (dotted paths; a key also allows everything below it). On a
+    mismatch ``ResumeMismatchError`` lists the keys and nothing is written. When only
+    allowed keys differ, the old file is kept as ``config.resume-<k>.json`` and
+    ``config.json`` is replaced by the new config (the file always describes the latest
+    segment of the run).
+    """
+    out = Path(out).expanduser().resolve()
+    new = _normalise(config_dict)
+    if not resume:
+        if out.exists() and (not out.is_dir() or any(out.iterdir())):
+            raise RunDirError(
+                f"Output folder {out} already exists and is not empty. "
+                "Fix: pass --resume to continue that run, or choose another --out."
+            )
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / CONFIG_NAME, json.dumps(new, indent=2) + "\n")
+        return out
+
+    if not out.is_dir():
+        raise RunDirError(
+            f"--resume given but {out} does not exist. "
+            "Fix: drop --resume to start a new run, or point --out at an existing run."
+        )
+    old = load_config(out)
+    differences = config_diff(old, new, allowed_to_differ)
+    if differences:
+        raise ResumeMismatchError(out, differences)
+    if old != new:
+        k = 1
+        while (out / f"config.resume-{k}.json").exists():
+            k += 1
+        atomic_write_text(out / f"config.resume-{k}.json", json.dumps(old, indent=2) + "\n")
+        atomic_write_text(out / CONFIG_NAME, json.dumps(new, indent=2) + "\n")
+    return out

@@ -1,0 +1,268 @@
+"""Constrained MPPI on a toy model with a known optimum.
+
+Toy model (na = nj = 2): y = {q (2,), qd (2,)}; the action is a position target reached in
+one step, q' = a (+ noise), qd' = a − q; reward r(y, a) = −|q − t|², value V(y) = −|q − t|²,
+x = [0 (12), q, qd]. The return separates over steps, so the unconstrained optimum is a_k = t
+for every k; with q_0 ≤ c < t_0 the constrained optimum is a_k = (c, t_1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from viploco.planning.benchmark import bench_planner
+from viploco.planning.constraints import ConstraintLimits, StateLayout
+from viploco.planning.mppi import (
+    MPPIConfig,
+    PlannerModel,
+    PlanState,
+    _rollout,
+    evaluate,
+    init_plan_state,
+    make_plan_fn,
+    select_elites,
+    shift_plan,
+    warm_start,
+)
+
+TARGET = jnp.array([0.8, -0.5])
+INF = float("inf")
+
+
+def _step(p, y, a, key):
+    del p, key
+    return dict(q=a, qd=a - y["q"])
+
+
+def _noisy_step(p, y, a, key):
+    return dict(q=a + p["noise"] * jax.random.normal(key, (2,)), qd=a - y["q"])
+
+
+def _cost(p, y):
+    return -jnp.sum((y["q"] - p["target"]) ** 2)
+
+
+def _com(y):
+    return jnp.concatenate([jnp.zeros(12), y["q"], y["qd"]])
+
+
+TOY = PlannerModel(
+    step=_step,
+    reward=lambda p, y, a: _cost(p, y),
+    value=_cost,
+    com_state=_com,
+    policy=lambda p, y, k: 0.5 * jax.random.normal(k, (2,)),   # a poor, noisy policy
+    policy_mean=lambda p, y: 0.25 * (p["target"] - y["q"]),    # a cautious mean policy
+)
+NOISY = dataclasses.replace(TOY, step=_noisy_step)
+PARAMS = dict(target=TARGET, noise=jnp.float32(0.3))
+Y0 = dict(q=jnp.zeros(2), qd=jnp.zeros(2))
+# Small but converging settings (first action within 0.003 / 0.02 of the optimum on 10 seeds).
+CFG = MPPIConfig(horizon=3, iterations=10, num_samples=256, policy_samples=4, num_elites=32,
+                 temperature=1.0, init_std_floor=0.5)
+
+
+def _limits(q_high=(INF, INF), act=2.0) -> ConstraintLimits:
+    return ConstraintLimits(
+        q_low=jnp.full(2, -INF), q_high=jnp.array(q_high, jnp.float32), qd_max=jnp.full(2, INF),
+        lin_vel_max=jnp.full(3, INF), ang_vel_max=jnp.full(3, INF),
+        action_low=jnp.full(2, -act), action_high=jnp.full(2, act),
+        layout=StateLayout.standard(2))
+
+
+def _plan(cfg=CFG, limits=None, key=0, state=None, y0=Y0, params=PARAMS):
+    state = init_plan_state(cfg, 2) if state is None else state
+    fn = make_plan_fn(TOY, _limits() if limits is None else limits, cfg)  # shares jit_plan
+    return fn(params, state, y0, jax.random.PRNGKey(key))
+
+
+# jitted pieces: one compilation each instead of op-by-op dispatch
+select = jax.jit(select_elites, static_argnums=(2, 3))
+rollout = jax.jit(_rollout, static_argnames=("model", "cfg"))
+score = jax.jit(evaluate, static_argnames=("model", "cfg"))
+
+
+@pytest.fixture(scope="module")
+def free_plan():
+    return _plan()
+
+
+# --------------------------------------------------------------------------------------------
+# Pieces
+
+
+def test_select_elites_never_weights_infeasible_when_some_feasible():
+    cfg = MPPIConfig(temperature=0.1)
+    r = jnp.array([10.0, 5.0, 3.0, 1.0, 8.0])
+    v = jnp.array([1.0, 0.0, 0.0, 0.0, 0.5])
+    idx, w, n = select(r, v, 4, cfg)
+    assert list(np.asarray(idx)) == [1, 2, 3, 4]          # feasible by return, then filler
+    expected = np.array([1.0, np.exp(-0.2), np.exp(-0.4), 0.0])
+    np.testing.assert_allclose(w, expected / expected.sum(), rtol=1e-6)
+    assert int(n) == 3
+
+
+def test_select_elites_least_violating_when_none_feasible():
+    r = jnp.array([10.0, 5.0, 3.0, 1.0])
+    v = jnp.array([0.3, 0.1, 2.0, 0.2])
+    idx, w, n = select(r, v, 2, MPPIConfig())
+    assert list(np.asarray(idx)) == [1, 3] and int(n) == 0
+    np.testing.assert_allclose(w, [0.5, 0.5])             # uniform (infeasible_temperature 0)
+    _, w2, _ = select(r, v, 2, MPPIConfig(infeasible_temperature=10.0))
+    np.testing.assert_allclose(w2, np.array([1.0, np.exp(-1.0)]) / (1 + np.exp(-1.0)), rtol=1e-6)
+
+
+def test_shift_and_warm_start_hand_values():
+    prev = jnp.array([[1.0], [2.0], [3.0]])
+    fill = jnp.array([[7.0], [8.0], [9.0]])
+    np.testing.assert_allclose(shift_plan(prev, fill, 1), [[2.0], [3.0], [9.0]])
+    np.testing.assert_allclose(shift_plan(prev, fill, 2), [[3.0], [8.0], [9.0]])
+    cfg = MPPIConfig(horizon=3, temporal_momentum=0.5)
+    st = PlanState(mean=prev, std=jnp.full((3, 1), 1.0), has_prev=jnp.array(True))
+    mu0, sd0 = warm_start(st, jnp.zeros((3, 1)), jnp.full((3, 1), 0.2), cfg)
+    np.testing.assert_allclose(mu0, [[1.0], [1.5], [0.0]])  # 0.5·(2, 3, fill 0) + 0.5·0
+    np.testing.assert_allclose(sd0, [[0.6], [0.6], [0.2]])
+    mu0, _ = warm_start(st.replace(has_prev=jnp.array(False)), jnp.zeros((3, 1)),
+                        jnp.ones((3, 1)), cfg)
+    np.testing.assert_allclose(mu0, 0.0)                    # first call: policy only
+
+
+def test_rollout_return_hand_value():
+    cfg = MPPIConfig(horizon=2, discount=0.5)
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    p = dict(target=jnp.zeros(2), noise=jnp.float32(0.0))
+    acts = jnp.array([[1.0, 0.0], [2.0, 0.0]])
+    lim = _limits(q_high=(1.5, INF))
+    ret, viol, xs = rollout(p, Y0, acts, keys, model=TOY, limits=lim, cfg=cfg)
+    # r0 = 0 (q0 = 0), r1 = -1 (q1 = 1), V(q2 = 2) = -4: 0 + 0.5·(-1) + 0.25·(-4)
+    assert float(ret) == pytest.approx(-1.5)
+    assert float(viol) == pytest.approx(0.5)                # q2 = 2 > 1.5
+    np.testing.assert_allclose(xs[:, 12], [0.0, 1.0, 2.0])
+
+
+def test_latent_expectation_averages_returns_and_takes_max_violation():
+    cfg = MPPIConfig(horizon=2, latent_samples=3)
+    p = dict(target=TARGET, noise=jnp.float32(0.3))
+    lim = _limits(q_high=(0.5, INF))
+    acts = jnp.array([[[0.5, 0.0], [0.0, 0.0]]])
+    keys = jax.random.split(jax.random.PRNGKey(1), 6).reshape(3, 2, -1)
+    ret, viol, xs = score(p, Y0, acts, keys, model=NOISY, limits=lim, cfg=cfg)
+    per = [rollout(p, Y0, acts[0], keys[i], model=NOISY, limits=lim, cfg=cfg) for i in range(3)]
+    assert float(ret[0]) == pytest.approx(np.mean([float(q[0]) for q in per]), rel=1e-5)
+    assert float(viol[0]) == pytest.approx(max(float(q[1]) for q in per), rel=1e-5)
+    assert len({round(float(q[0]), 5) for q in per}) == 3    # the latent paths do differ
+    np.testing.assert_allclose(xs[0], np.mean([np.asarray(q[2]) for q in per], 0), rtol=1e-5)
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="policy_samples"):
+        MPPIConfig(policy_samples=0)
+    with pytest.raises(ValueError, match="std_min"):
+        MPPIConfig(std_min=3.0)
+    with pytest.raises(ValueError, match="init_plan_state"):
+        _plan(state=init_plan_state(dataclasses.replace(CFG, horizon=4), 2))
+
+
+# --------------------------------------------------------------------------------------------
+# The planner
+
+
+def test_converges_to_analytic_optimum(free_plan):
+    action, state, info = free_plan
+    np.testing.assert_allclose(action, TARGET, atol=0.02)
+    assert state.mean.shape == (3, 2) and bool(state.has_prev)
+    np.testing.assert_allclose(state.mean, np.broadcast_to(TARGET, (3, 2)), atol=0.1)
+    assert info["plan_x"].shape == (4, 16)
+    np.testing.assert_allclose(info["plan_x"][0], 0.0)     # x_0 = com_state(y0)
+    # beats the policy it was warm-started from
+    assert float(info["plan_return"]) > float(info["policy_return_max"])
+    for k, v in info.items():
+        assert np.all(np.isfinite(np.asarray(v, np.float32))), k
+
+
+def test_same_key_same_action_other_key_differs(free_plan):
+    again, _, _ = _plan()
+    np.testing.assert_array_equal(free_plan[0], again)
+    other, _, _ = _plan(key=1)
+    assert not np.array_equal(free_plan[0], other)
+
+
+def test_constrained_plan_is_feasible_at_the_bound(free_plan):
+    assert float(free_plan[0][0]) > 0.7        # the unconstrained optimum breaks q_0 <= 0.5
+    lim = _limits(q_high=(0.5, INF))
+    action, _, info = _plan(limits=lim)
+    assert bool(info["plan_feasible"]) and float(info["plan_violation"]) == 0.0
+    # no infeasible elite ever has weight while some candidate is feasible
+    n_it, v_it = np.asarray(info["num_feasible_per_iter"]), info["elite_violation_per_iter"]
+    assert n_it.shape == (CFG.iterations,) and np.all(n_it > 0)
+    np.testing.assert_array_equal(np.asarray(v_it), 0.0)
+    assert bool(info["any_feasible"]) and int(info["num_feasible"]) > 0
+    assert np.all(np.asarray(info["plan_x"][:, 12]) <= 0.5)
+    np.testing.assert_allclose(action, [0.5, -0.5], atol=0.05)
+
+
+def test_none_feasible_reports_and_picks_least_violating():
+    # q_0 <= -0.5 but |a| <= 0.2 and q' = a: unreachable. Least violating: a_0 = -0.2 at every
+    # step, violation 3 · 0.3 = 0.9.
+    lim = _limits(q_high=(-0.5, INF), act=0.2)
+    action, _, info = _plan(limits=lim)
+    assert not bool(info["any_feasible"]) and int(info["num_feasible"]) == 0
+    assert float(info["feasible_fraction"]) == 0.0 and not bool(info["plan_feasible"])
+    assert float(action[0]) == pytest.approx(-0.2, abs=0.01)
+    assert float(info["applied_violation"]) == pytest.approx(0.9, abs=0.01)
+    assert float(info["applied_violation"]) <= float(info["plan_violation"]) + 1e-6
+
+
+def test_no_samples_reduces_to_policy_mean():
+    cfg = dataclasses.replace(CFG, num_samples=0, policy_samples=1)
+    action, _, _ = _plan(cfg=cfg)
+    np.testing.assert_allclose(action, 0.25 * TARGET, rtol=1e-6)
+    # also with a previous plan: no temporal blending without samples
+    prev = PlanState(mean=jnp.ones((3, 2)), std=jnp.ones((3, 2)), has_prev=jnp.array(True))
+    action, _, _ = _plan(cfg=cfg, state=prev)
+    np.testing.assert_allclose(action, 0.25 * TARGET, rtol=1e-6)
+
+
+def test_plan_uses_shifted_previous_plan():
+    # α = 1 and β = 1: the mean never moves from μ_0 = shift(prev) with the policy-mean tail.
+    # (also runs the latent-expectation option through the whole planner)
+    cfg = dataclasses.replace(CFG, num_samples=8, policy_samples=1, temporal_momentum=1.0,
+                              iteration_momentum=1.0, latent_samples=2)
+    prev_mean = jnp.array([[0.1, 0.2], [0.3, 0.4], [0.5, 0.6]])
+    prev = PlanState(mean=prev_mean, std=jnp.full((3, 2), 0.1), has_prev=jnp.array(True))
+    action, state, info = _plan(cfg=cfg, state=prev)
+    np.testing.assert_allclose(action, [0.3, 0.4], rtol=1e-6)
+    # policy-mean rollout: a_0 = q1 = 0.25 t, a_1 = q2 = 0.1875 t, a_2 = 0.25 (t − q2)
+    tail = 0.203125 * np.asarray(TARGET)
+    np.testing.assert_allclose(state.mean, np.stack([prev_mean[1], prev_mean[2], tail]),
+                               rtol=1e-5)
+    assert not bool(info["used_fallback"])
+
+
+def test_vmap_over_robots_matches_single_calls():
+    cfg = CFG
+    lim = _limits(q_high=(0.6, INF))
+    y0s = dict(q=jnp.array([[0.0, 0.0], [0.3, -0.2], [-0.5, 0.1]]), qd=jnp.zeros((3, 2)))
+    keys = jax.random.split(jax.random.PRNGKey(3), 3)
+    states = jax.tree.map(lambda a: jnp.broadcast_to(a, (3,) + a.shape), init_plan_state(cfg, 2))
+    batched = make_plan_fn(TOY, lim, cfg, batched=True)
+    a_b, s_b, i_b = batched(PARAMS, states, y0s, keys)
+    assert a_b.shape == (3, 2) and s_b.mean.shape == (3, 3, 2) and i_b["plan_x"].shape == (3, 4, 16)
+    single = make_plan_fn(TOY, lim, cfg)
+    for i in range(3):
+        y0 = jax.tree.map(lambda a: a[i], y0s)
+        a, s, inf = single(PARAMS, jax.tree.map(lambda a: a[i], states), y0, keys[i])
+        np.testing.assert_allclose(a_b[i], a, atol=1e-5)
+        np.testing.assert_allclose(s_b.mean[i], s.mean, atol=1e-5)
+        np.testing.assert_allclose(i_b["plan_violation"][i], inf["plan_violation"], atol=1e-5)
+
+
+def test_bench_planner_reports_latency():
+    out = bench_planner(TOY, PARAMS, Y0, _limits(), CFG, robots=3, repeats=2)  # reuses vmap jit
+    assert out["robots"] == 3 and out["median_ms"] > 0 and out["compile_s"] > 0
+    assert out["num_samples"] == CFG.num_samples and out["horizon"] == 3

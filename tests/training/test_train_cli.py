@@ -1,0 +1,125 @@
+"""`viploco-train --preset smoke` end to end on CPU: learning loop, logs, checkpoints, exact
+resume, clear errors, the NaN guard. One compiled iteration is shared through JAX's persistent
+compilation cache (tests/conftest.py)."""
+
+import json
+import math
+
+import pytest
+
+from viploco.cli.train import main
+from viploco.training.logging import read_jsonl
+
+
+def _train(*argv):
+    main(["--preset", "smoke", *map(str, argv)])
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("train")
+    full, part = root / "full", root / "part"
+    _train("--out", full, "--iterations", 3)
+    _train("--out", part, "--iterations", 2)
+    _train("--resume", part, "--iterations", 3)
+    return full, part
+
+
+def test_run_folder_contents(runs):
+    full, _ = runs
+    cfg = json.loads((full / "config.json").read_text())
+    assert cfg["experiment"]["robot"] == "go1" and cfg["preset"] == "smoke"
+    assert (full / "checkpoints").is_dir() and any((full / "tb").iterdir())
+    rows = read_jsonl(full / "metrics.jsonl")
+    assert [r["step"] for r in rows] == [0, 1, 2]
+    keys = set(rows[-1])
+    for k in ("reward/tracking_lin", "reward/collision", "ppo/policy_loss", "ppo/approx_kl",
+              "model/loss", "model/kl", "model/com_post_mse", "terrain/mean_level",
+              "terrain/level_stairs_up", "perf/env_steps_per_s", "episode/return"):
+        assert k in keys, k
+    for r in rows:
+        for k, v in r.items():
+            if k.startswith(("ppo/", "model/")):
+                assert v is not None and math.isfinite(v), (k, v)
+
+
+def test_model_runs_at_10_hz(runs):
+    """The actor's model feature h is held between model steps (every 5 policy steps)."""
+    rows = read_jsonl(runs[0] / "metrics.jsonl")
+    for r in rows:
+        assert r["model/feature_change_within_group"] == 0.0
+        assert r["model/feature_change_at_model_step"] > 0.0
+
+
+def test_internal_model_trains(runs):
+    rows = read_jsonl(runs[0] / "metrics.jsonl")
+    active = [r for r in rows if r["model/active"] == 1.0]
+    assert active, "the internal model never updated in the smoke run"
+    assert all(r["model/loss"] > 0 for r in active)
+
+
+def test_resume_is_exact(runs):
+    full, part = runs
+    a = read_jsonl(full / "metrics.jsonl")
+    b = read_jsonl(part / "metrics.jsonl")
+    assert [r["step"] for r in b] == [0, 1, 2]
+    skip = ("wall_time", "perf/")
+    for ra, rb in zip(a, b):
+        for k in ra:
+            if k.startswith(skip):
+                continue
+            assert ra[k] == rb[k] or (ra[k] != ra[k] and rb[k] != rb[k]), (ra["step"], k)
+
+
+def test_resume_with_other_robot_fails_and_writes_nothing(runs, capsys):
+    _, part = runs
+    before = {p: p.stat().st_mtime_ns for p in part.rglob("*")}
+    with pytest.raises(SystemExit) as e:
+        main(["--preset", "smoke", "--robot", "cassie", "--resume", str(part)])
+    assert e.value.code == 2
+    assert "robot" in capsys.readouterr().err
+    after = {p: p.stat().st_mtime_ns for p in part.rglob("*")}
+    assert before == after
+
+
+def test_non_empty_out_without_resume_fails(runs, capsys):
+    with pytest.raises(SystemExit) as e:
+        _train("--out", runs[0])
+    assert e.value.code == 2 and "--resume" in capsys.readouterr().err
+
+
+def test_unknown_robot_lists_known(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--preset", "smoke", "--robot", "spot", "--out", str(tmp_path / "x")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "go1" in err and "cassie" in err and "trona1w" in err
+
+
+def test_nan_stops_run_and_keeps_last_checkpoint(tmp_path, monkeypatch, capsys):
+    import viploco.training.trainer as trainer_mod
+
+    orig_init = trainer_mod.Trainer.__init__
+
+    def patched(self, *a, **k):
+        orig_init(self, *a, **k)
+        inner = self.iteration
+
+        def poisoned(ts):
+            ts, m = inner(ts)
+            m = dict(m)
+            if int(ts.iteration) >= 2:
+                m["ppo/value_loss"] = float("nan")
+            return ts, m
+
+        self.iteration = poisoned
+
+    monkeypatch.setattr(trainer_mod.Trainer, "__init__", patched)
+    out = tmp_path / "nan"
+    with pytest.raises(SystemExit) as e:
+        _train("--out", out, "--iterations", 3)
+    assert e.value.code == 3
+    err = capsys.readouterr().err
+    assert "ppo/value_loss" in err
+    steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
+    assert steps == [1], steps  # the checkpoint after the last good iteration
