@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Annotated
-
 import tyro
 
 from viploco.bench.common import print_table, run_metadata, write_json
 from viploco.env.tile_terrain import TileTerrainConfig
+from viploco.model.config import InternalModelConfig
+from viploco.planning.mppi import MPPIConfig
 from viploco.robots.model import PhysicsConfig
 
 
@@ -98,14 +98,45 @@ def run_depth(args: DepthBench) -> list[dict]:
     return rows
 
 
+@dataclasses.dataclass(frozen=True)
+class PlannerBench:
+    """Planner latency per control step (Alg. 1 + Alg. 2 with the real internal model) for one
+    robot with the paper's component breakdown, and batched throughput."""
+
+    robot: str = "go1"
+    robots: str = "1,1024"
+    """Comma-separated robot counts (1 gives the component breakdown)."""
+    repeats: int = 10
+    mppi: MPPIConfig = MPPIConfig()
+    model: InternalModelConfig = InternalModelConfig()
+    out: Path | None = None
+
+
+def run_planner(args: PlannerBench) -> list[dict]:
+    from viploco.bench.planner_bench import bench_planner_real
+
+    rows = []
+    for n in _counts(args.robots):
+        rows.append(bench_planner_real(args.robot, args.mppi, args.model, n, args.repeats))
+        print_table(rows[-1:], ["device", "robot", "robots", "ms_per_step", "encode_ms", "gru_ms",
+                                "imagination_ms", "sampling_eval_ms", "elite_update_ms"])
+    write_json(rows, args.out, {**run_metadata(), "command": "viploco-bench planner",
+                                "args": {"robot": args.robot, "robots": args.robots,
+                                         "mppi": dataclasses.asdict(args.mppi)}})
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     cmd = tyro.extras.subcommand_cli_from_dict(
-        {"env": EnvBench, "depth": DepthBench}, prog="viploco-bench", args=argv,
+        {"env": EnvBench, "depth": DepthBench, "planner": PlannerBench}, prog="viploco-bench",
+        args=argv,
         description="Benchmarks of viploco's hot paths (prints a table, writes JSON with --out).")
     if isinstance(cmd, EnvBench):
         run_env(cmd)
     elif isinstance(cmd, DepthBench):
         run_depth(cmd)
+    elif isinstance(cmd, PlannerBench):
+        run_planner(cmd)
 
 
 if __name__ == "__main__":

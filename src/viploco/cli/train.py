@@ -15,17 +15,16 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import enum
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import jax
 import numpy as np
 import tyro
 
-from viploco.training.config import PRESETS, ExperimentConfig
+from viploco.training.config import PRESETS, ExperimentConfig, config_to_dict
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,19 +43,6 @@ class TrainArgs:
 
 
 ALLOWED_TO_DIFFER = ("train.iterations", "train.checkpoint_every", "train.log_every")
-
-
-def config_to_dict(obj: Any) -> Any:
-    """JSON-able dict of a (nested) config dataclass; enums by value, tuples as lists."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: config_to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, enum.Enum):
-        return obj.value if not isinstance(obj, int) else int(obj)
-    if isinstance(obj, (list, tuple)):
-        return [config_to_dict(v) for v in obj]
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 def parse_args(argv: list[str] | None) -> TrainArgs:

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-from typing import Annotated
+from pathlib import Path
+from typing import Annotated, Any
 
 import tyro
 
@@ -111,3 +112,64 @@ def paper_preset(robot: str = "go1") -> ExperimentConfig:
 
 
 PRESETS = {"smoke": smoke_preset, "quick": quick_preset, "paper": paper_preset}
+
+
+def config_from_dict(cls: type, data: Any) -> Any:
+    """Rebuild a (nested) config dataclass from :func:`viploco.cli.train.config_to_dict` output.
+
+    Unknown keys raise ``ValueError`` naming them (a config from another viploco version).
+    """
+    import typing
+
+    if not (dataclasses.is_dataclass(cls) and isinstance(data, dict)):
+        return data
+    hints = typing.get_type_hints(cls, include_extras=True)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"{cls.__name__}: unknown field(s) {unknown} in the saved config")
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        kwargs[f.name] = _coerce(hints[f.name], data[f.name])
+    return cls(**kwargs)
+
+
+def _coerce(tp: Any, value: Any) -> Any:
+    import types
+    import typing
+
+    origin = typing.get_origin(tp)
+    if origin is typing.Annotated:
+        return _coerce(typing.get_args(tp)[0], value)
+    if origin in (typing.Union, types.UnionType):
+        if value is None:
+            return None
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return _coerce(args[0], value) if len(args) == 1 else value
+    if dataclasses.is_dataclass(tp):
+        return config_from_dict(tp, value)
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        if issubclass(tp, int):
+            return tp(int(value))
+        return tp(value)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], v) for v in value)
+        return tuple(_coerce(a, v) for a, v in zip(args, value))
+    return value
+
+
+def config_to_dict(obj: Any) -> Any:
+    """JSON-able dict of a (nested) config dataclass; enums by value, tuples as lists."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: config_to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, enum.Enum):
+        return obj.value if not isinstance(obj, int) else int(obj)
+    if isinstance(obj, (list, tuple)):
+        return [config_to_dict(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj

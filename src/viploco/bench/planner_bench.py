@@ -1,0 +1,115 @@
+"""Planner latency per control step with the real internal model (paper's settings), with the
+paper's component breakdown, and batched throughput.
+
+Weights are freshly initialised: latency does not depend on their values. A control step is
+Alg. 1 on the new observation (depth encode + GRU + imagination) followed by Alg. 2 (MPPI).
+Components are timed as separate jitted calls on the same inputs:
+
+* ``encode``: proprio MLP + depth CNN embedding;
+* ``gru``: one posterior step (embedding included);
+* ``imagination``: Alg. 1 with H imagined states;
+* ``sampling_eval``: rolling out and scoring every candidate of one MPPI iteration
+  (Gaussian samples + policy trajectories) in the model, times the iterations;
+* ``elite_update``: elite selection + weighted refit, times the iterations.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import statistics
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from viploco import model as im
+from viploco.bench.common import device_name
+from viploco.env.factory import build_env
+from viploco.planning.model_adapter import internal_model_planner, robot_limits
+from viploco.planning.mppi import (
+    MPPIConfig,
+    evaluate,
+    fit_gaussian,
+    init_plan_state,
+    plan,
+    select_elites,
+)
+
+
+def _median_ms(fn, args, repeats: int) -> float:
+    jax.block_until_ready(fn(*args))
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        ts.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(ts)
+
+
+def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelConfig,
+                       robots: int, repeats: int, seed: int = 0) -> dict[str, Any]:
+    env = build_env(robot, "mixed")
+    shapes = env.observation_shapes()
+    nj = (shapes["com_state"][0] - 12) // 2
+    dims = im.ModelDims(proprio=shapes["proprio"][0], action=env.action_size, joints=nj,
+                        depth_hw=shapes["depth"])
+    key = jax.random.PRNGKey(seed)
+    params = im.init_params(key, model_cfg, dims)
+    limits = robot_limits(env.spec, env.index)
+    pm = internal_model_planner()
+    na = env.action_size
+    B = robots
+
+    proprio = jnp.zeros((B, dims.proprio))
+    depth = jnp.zeros((B, *dims.depth_hw))
+    prev_a = jnp.zeros((B, na))
+    first = jnp.ones((B,), bool)
+    y_prev = im.initial_state(params, B)
+    pstate = jax.tree.map(lambda a: jnp.broadcast_to(a, (B,) + a.shape), init_plan_state(cfg, na))
+    keys = jax.random.split(key, B)
+
+    @jax.jit
+    def control_step(params, y_prev, pstate, keys):
+        X, y = im.imagine_augment(params, y_prev, prev_a, proprio, depth, first, None, keys[0])
+        act, pstate, info = jax.vmap(plan, in_axes=(None, 0, 0, 0, None, None, None))(
+            params, pstate, y, keys, pm, limits, cfg)
+        return act, pstate, y
+
+    total = _median_ms(control_step, (params, y_prev, pstate, keys), repeats)
+    row: dict[str, Any] = {
+        "device": device_name(), "robot": robot, "robots": B, "ms_per_step": total,
+        "horizon": cfg.horizon, "iterations": cfg.iterations, "samples": cfg.num_samples,
+        "policy_samples": cfg.policy_samples, "elites": cfg.num_elites,
+        "latent_samples": cfg.latent_samples,
+    }
+    if B == 1:
+        enc = jax.jit(lambda p: im.embed(p, proprio, depth))
+        gru = jax.jit(lambda p: im.observe_step(p, y_prev, prev_a, proprio, depth, first,
+                                                 key)[0])
+        imag = jax.jit(lambda p: im.imagine_augment(p, y_prev, prev_a, proprio, depth, first,
+                                                    None, key))
+        y1 = jax.tree.map(lambda a: a[0], imag(params)[1])
+        C = cfg.num_samples + cfg.policy_samples + 1
+        acts = jnp.zeros((C, cfg.horizon, na))
+        skeys = jax.random.split(key, cfg.latent_samples * cfg.horizon).reshape(
+            cfg.latent_samples, cfg.horizon, -1)
+        ev = jax.jit(lambda p: evaluate(p, y1, acts, skeys, pm, limits, cfg))
+        rets = jax.random.normal(key, (C,))
+        viol = jnp.zeros((C,))
+
+        @jax.jit
+        def elite(rets, viol):
+            idx, w, _ = select_elites(rets, viol, cfg.num_elites, cfg)
+            return fit_gaussian(acts, idx, w)
+
+        row["encode_ms"] = _median_ms(enc, (params,), repeats)
+        row["gru_ms"] = _median_ms(gru, (params,), repeats)
+        row["imagination_ms"] = _median_ms(imag, (params,), repeats)
+        row["sampling_eval_ms"] = cfg.iterations * _median_ms(ev, (params,), repeats)
+        row["elite_update_ms"] = cfg.iterations * _median_ms(elite, (rets, viol), repeats)
+    return row
+
+
+def planner_config_fields(cfg: MPPIConfig) -> dict[str, Any]:
+    return dataclasses.asdict(cfg)

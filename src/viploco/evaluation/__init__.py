@@ -1,0 +1,20 @@
+"""Evaluation: success/return bookkeeping (Fig. 4), CoM-prediction plots (Fig. 5), videos.
+
+``viploco.evaluation.plots`` (matplotlib) and ``viploco.evaluation.video`` (MuJoCo renderer)
+are imported on demand, so this package imports without a GL context or a display.
+"""
+
+from viploco.evaluation.controller import (COM_HEIGHT_INDEX, PREDICTED_COM, Controller,
+                                           scripted_controller, zero_controller)
+from viploco.evaluation.evaluate import (DEFAULT_TERRAINS, CellResult, CellRunner, EpisodeTally,
+                                         EpisodeTrace, EvalConfig, StepRecord, evaluate,
+                                         evaluate_cell, init_tally, load_trace, read_results,
+                                         save_trace, step_record, summarize, update_tally,
+                                         write_results)
+
+__all__ = [
+    "COM_HEIGHT_INDEX", "PREDICTED_COM", "Controller", "scripted_controller", "zero_controller",
+    "DEFAULT_TERRAINS", "CellResult", "CellRunner", "EpisodeTally", "EpisodeTrace", "EvalConfig",
+    "StepRecord", "evaluate", "evaluate_cell", "init_tally", "load_trace", "read_results",
+    "save_trace", "step_record", "summarize", "update_tally", "write_results",
+]

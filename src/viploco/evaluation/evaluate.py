@@ -1,0 +1,646 @@
+"""Success/return evaluation of a controller on fixed terrain types and levels (Fig. 4).
+
+Protocol (fact sheet C, "Evaluation: one type, row = difficulty, cmd .6"): for every terrain
+type, one env is built on that type with the curriculum off; for every level, ``episodes``
+envs run in parallel with the forward command fixed at ``command_vx`` (heading mode steers
+yaw towards 0), each on its own tile of that type and level.
+
+**Success.** An episode is a success iff, at some policy step of that episode before it
+ends, the robot's base position satisfies ``x >= terrain.goal_x`` (the tile's goal, 0.5 m
+beyond the end of its last obstacle and at least 4 m from the origin). Reaching the goal
+before a failure termination counts as success even if the robot fails afterwards; a timeout
+before reaching it, a failure termination before reaching it, or still running without
+having reached it when ``max_steps`` is exhausted, is a failure. Only each env's FIRST
+episode counts: the env auto-resets, so all bookkeeping of an env is frozen at its first
+``done``. The state returned by the step that ends an episode is already the next episode's
+first state, so the goal test uses the states the controller sees (the last pre-reset state
+is not observable; at 0.6 m/s this can miss at most one 2 cm step).
+
+**Return.** The undiscounted sum of the env's rewards (already scaled by dt) over the first
+episode (``metrics['episode/return']`` at its end; the running return when ``max_steps``
+cuts the episode). **Distance**: horizontal distance [m] from the spawn point at the end of
+the first episode (``metrics['episode/distance']``). **Fall rate**: fraction of first
+episodes that ended by a failure termination (``terminated``: body contact, flipped,
+falling fast, lagging the command at level >= 4, non-finite state) — whether or not the
+goal had been reached before. **Timeout rate**: fraction that ended by the time limit.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import datetime
+import enum
+import functools
+import io
+import json
+import os
+import platform
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from viploco.env.config import EnvConfig
+from viploco.env.core import LocomotionEnv
+from viploco.env.factory import build_env
+from viploco.env.state import EnvState
+from viploco.env.tile_terrain import TileTerrainHooks
+from viploco.evaluation.controller import PREDICTED_COM, Controller
+from viploco.terrain.tiles import Terrain, generate
+from viploco.terrain.types import NUM_LEVELS, TerrainType
+
+RESULTS_FORMAT = "viploco-eval-results/1"
+"""``format`` tag of results.json."""
+
+DEFAULT_TERRAINS: tuple[TerrainType, ...] = (
+    TerrainType.SLOPE, TerrainType.STAIRS_UP, TerrainType.CLIMB, TerrainType.GAP,
+    TerrainType.CRAWL, TerrainType.TILT)
+"""The paper's six evaluation terrains (Table II: slopes, stairs, climb, gaps, crawl, tilt)."""
+
+
+# ------------------------------------------------------------------------------------------
+# Config
+# ------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    """What to evaluate. The env itself (randomisation, episode length) comes from ``env``."""
+
+    terrains: tuple[TerrainType, ...] = DEFAULT_TERRAINS
+    """Terrain types, one env (one compilation) per type."""
+    levels: tuple[int, ...] = tuple(range(NUM_LEVELS))
+    """Difficulty levels 0..9 (all levels share the type's compilation)."""
+    episodes: int = 20
+    """Episodes (parallel envs) per (terrain, level) cell."""
+    command_vx: float = 0.6
+    """Fixed forward command [m/s] (yaw: heading mode towards 0 on tiles)."""
+    seed: int = 0
+    """Cell keys are fold_in(PRNGKey(seed), type, level): a cell's result does not depend on
+    which other cells are run."""
+    max_steps: int | None = None
+    """Policy steps per cell; None = the env's episode length (every first episode ends)."""
+    env: EnvConfig = EnvConfig()
+    """Base env config (its ``fixed_command`` is replaced by (command_vx, 0))."""
+
+    def __post_init__(self) -> None:
+        if not self.terrains:
+            raise ValueError("EvalConfig.terrains is empty; give at least one TerrainType")
+        for t in self.terrains:
+            if not isinstance(t, TerrainType):
+                raise ValueError(f"EvalConfig.terrains: {t!r} is not a TerrainType; use e.g. "
+                                 "TerrainType.CLIMB (viploco.env.factory.parse_terrain maps "
+                                 "names)")
+        if not self.levels:
+            raise ValueError("EvalConfig.levels is empty; give at least one level")
+        bad = [lv for lv in self.levels if not 0 <= int(lv) < NUM_LEVELS]
+        if bad:
+            raise ValueError(f"EvalConfig.levels {bad} outside 0..{NUM_LEVELS - 1}")
+        if self.episodes < 1:
+            raise ValueError("EvalConfig.episodes must be >= 1")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError("EvalConfig.max_steps must be >= 1 (or None)")
+
+    def env_config(self) -> EnvConfig:
+        """The env config used: ``env`` with the fixed evaluation command (vx, yaw 0)."""
+        return dataclasses.replace(self.env, fixed_command=(float(self.command_vx), 0.0))
+
+
+# ------------------------------------------------------------------------------------------
+# Bookkeeping (pure, batched)
+# ------------------------------------------------------------------------------------------
+
+@struct.dataclass
+class StepRecord:
+    """What the bookkeeping reads from one batched env state (B envs)."""
+
+    done: jax.Array
+    """(B,) bool, an episode ended at this step (the state is already the next episode's)."""
+    terminated: jax.Array
+    """(B,) bool, it ended by a failure termination."""
+    base_x: jax.Array
+    """(B,) base x [m] of the state (after auto-reset where ``done``)."""
+    walked: jax.Array
+    """(B,) horizontal distance [m] of the base from the episode's spawn point."""
+    running_return: jax.Array
+    """(B,) return of the running episode so far (after auto-reset: 0)."""
+    final_return: jax.Array
+    """(B,) return of the episode that ended at this step (valid where ``done``)."""
+    final_distance: jax.Array
+    """(B,) distance [m] at the end of the episode that ended here (valid where ``done``)."""
+
+
+def step_record(state: EnvState) -> StepRecord:
+    """The :class:`StepRecord` of a batched env state."""
+    qpos = state.data.qpos
+    return StepRecord(
+        done=state.done, terminated=state.terminated, base_x=qpos[:, 0],
+        walked=jnp.linalg.norm(qpos[:, 0:2] - state.info.origin[:, 0:2], axis=-1),
+        running_return=state.info.episode_return,
+        final_return=state.metrics["episode/return"],
+        final_distance=state.metrics["episode/distance"])
+
+
+@struct.dataclass
+class EpisodeTally:
+    """Per-env bookkeeping of the FIRST episode (B envs); frozen once it ends."""
+
+    goal_x: jax.Array
+    """(B,) goal x [m] of the first episode's tile."""
+    running: jax.Array
+    """(B,) bool, the first episode has not ended yet."""
+    success: jax.Array
+    """(B,) bool, base x >= goal_x was seen during the first episode."""
+    terminated: jax.Array
+    """(B,) bool, the first episode ended by a failure termination."""
+    truncated: jax.Array
+    """(B,) bool, the first episode ended by the time limit."""
+    episode_return: jax.Array
+    """(B,) return of the first episode (so far, while running)."""
+    distance: jax.Array
+    """(B,) distance [m] from spawn at the end of the first episode (so far, while running)."""
+    length: jax.Array
+    """(B,) int32 policy steps of the first episode (the ending step included)."""
+    success_step: jax.Array
+    """(B,) int32 step count at which the goal was first seen (-1: never)."""
+
+
+def init_tally(first: StepRecord, goal_x: jax.Array) -> EpisodeTally:
+    """Tally before the first step, from the batch of first states and their tiles' goals."""
+    zeros = jnp.zeros_like(first.base_x)
+    at_goal = first.base_x >= goal_x
+    return EpisodeTally(
+        goal_x=goal_x, running=jnp.ones_like(first.done, bool), success=at_goal,
+        terminated=jnp.zeros_like(first.done, bool), truncated=jnp.zeros_like(first.done, bool),
+        episode_return=zeros, distance=first.walked,
+        length=jnp.zeros(first.base_x.shape, jnp.int32),
+        success_step=jnp.where(at_goal, 0, -1).astype(jnp.int32))
+
+
+def update_tally(tally: EpisodeTally, rec: StepRecord) -> EpisodeTally:
+    """Fold one step into the tally (see the module docstring for the definitions)."""
+    live = tally.running
+    ended = live & rec.done
+    going = live & ~rec.done
+    length = tally.length + live.astype(jnp.int32)
+    reached = going & (rec.base_x >= tally.goal_x) & ~tally.success
+    return EpisodeTally(
+        goal_x=tally.goal_x, running=going, success=tally.success | reached,
+        terminated=tally.terminated | (ended & rec.terminated),
+        truncated=tally.truncated | (ended & ~rec.terminated),
+        episode_return=jnp.where(ended, rec.final_return,
+                                 jnp.where(going, rec.running_return, tally.episode_return)),
+        distance=jnp.where(ended, rec.final_distance, jnp.where(going, rec.walked,
+                                                                  tally.distance)),
+        length=length,
+        success_step=jnp.where(reached, length, tally.success_step))
+
+
+def summarize(tally: EpisodeTally, dt: float) -> dict[str, float]:
+    """Scalar cell metrics from a (host or device) tally; ``dt`` is the policy step [s]."""
+    t = jax.tree.map(np.asarray, tally)
+    ret = t.episode_return.astype(np.float64)
+    return {
+        "success_rate": float(np.mean(t.success)),
+        "mean_return": float(np.mean(ret)),
+        "std_return": float(np.std(ret)),
+        "mean_distance": float(np.mean(t.distance)),
+        "fall_rate": float(np.mean(t.terminated)),
+        "timeout_rate": float(np.mean(t.truncated)),
+        "unfinished_rate": float(np.mean(t.running)),
+        "mean_length_s": float(np.mean(t.length) * dt),
+    }
+
+
+# ------------------------------------------------------------------------------------------
+# Recorded trace of env 0
+# ------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeTrace:
+    """Env 0's first episode (host numpy arrays), for Fig. 5 plots and videos.
+
+    State index t is policy time t * dt (t = 0: the first state). ``predicted_com[t]`` is
+    the controller's prediction made at time t for times t + k * prediction_stride.
+    """
+
+    qpos: np.ndarray
+    """(L, nq) qpos of the episode's states (base pos = qpos[:, 0:3])."""
+    predicted_com: np.ndarray | None
+    """(L', H + 1, dx) predictions at the first L' = min(L, steps run) states, or None."""
+    terrain: Terrain
+    """Env 0's tile (numpy leaves)."""
+    dt: float
+    """Policy step [s]."""
+    prediction_stride: int
+    """Policy steps between prediction entries."""
+    success: bool
+    terminated: bool
+
+    @property
+    def base_height(self) -> np.ndarray:
+        """(L,) base (CoM-state) height [m]."""
+        return self.qpos[:, 2]
+
+    @property
+    def time(self) -> np.ndarray:
+        """(L,) time [s] of each state."""
+        return np.arange(self.qpos.shape[0]) * self.dt
+
+
+def save_trace(trace: EpisodeTrace, path: Path) -> Path:
+    """Write ``trace`` to an .npz file (atomically); returns the path."""
+    path = Path(path)
+    arrays: dict[str, np.ndarray] = {
+        "qpos": trace.qpos, "dt": np.asarray(trace.dt),
+        "prediction_stride": np.asarray(trace.prediction_stride),
+        "success": np.asarray(trace.success), "terminated": np.asarray(trace.terminated)}
+    if trace.predicted_com is not None:
+        arrays["predicted_com"] = trace.predicted_com
+    for f in dataclasses.fields(Terrain):
+        arrays[f"terrain.{f.name}"] = np.asarray(getattr(trace.terrain, f.name))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_trace(path: Path) -> EpisodeTrace:
+    """Read a trace written by :func:`save_trace`."""
+    with np.load(Path(path)) as z:
+        terrain = Terrain(**{f.name: z[f"terrain.{f.name}"] for f in dataclasses.fields(Terrain)})
+        return EpisodeTrace(
+            qpos=z["qpos"], predicted_com=z["predicted_com"] if "predicted_com" in z else None,
+            terrain=terrain, dt=float(z["dt"]), prediction_stride=int(z["prediction_stride"]),
+            success=bool(z["success"]), terminated=bool(z["terminated"]))
+
+
+# ------------------------------------------------------------------------------------------
+# One (terrain, level) cell
+# ------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class CellResult:
+    """Result of one cell: scalar metrics, per-episode arrays and (optionally) env 0's trace."""
+
+    episodes: int
+    success_rate: float
+    mean_return: float
+    std_return: float
+    mean_distance: float
+    fall_rate: float
+    timeout_rate: float
+    unfinished_rate: float
+    mean_length_s: float
+    per_episode: dict[str, np.ndarray]
+    """(episodes,) arrays, one per :class:`EpisodeTally` field."""
+    trace: EpisodeTrace | None = None
+
+    def metrics(self) -> dict[str, float | int]:
+        """The scalar fields, for a results row."""
+        return {"episodes": self.episodes, "success_rate": self.success_rate,
+                "mean_return": self.mean_return, "std_return": self.std_return,
+                "mean_distance": self.mean_distance, "fall_rate": self.fall_rate,
+                "timeout_rate": self.timeout_rate, "unfinished_rate": self.unfinished_rate,
+                "mean_length_s": self.mean_length_s}
+
+
+def _tile_hooks(env: LocomotionEnv) -> TileTerrainHooks:
+    if not isinstance(env.terrain, TileTerrainHooks):
+        raise ValueError(
+            "evaluation needs a tile-terrain env (it scores reaching the tile's goal_x); got "
+            f"{type(env.terrain).__name__}. Build it with viploco.env.factory.build_env(robot, "
+            "terrain='<type name>', curriculum=False)")
+    return env.terrain
+
+
+class CellRunner:
+    """A compiled evaluation of ``episodes`` parallel envs; call it once per cell.
+
+    ``runner(key, level)`` runs one jitted ``lax.scan`` of ``max_steps`` policy steps. With a
+    fixed-type env and an int ``level``, every env gets a fresh tile of that type and level
+    (``generate`` with a traced level: one compilation serves every level); with
+    ``level=None`` the env's own reset draws the tiles (its type mix and initial level).
+    Runners of the same env object, controller, episodes, max_steps and record share one
+    compilation (e.g. a second :func:`evaluate` on the same env).
+    """
+
+    def __init__(self, env: LocomotionEnv, controller: Controller, episodes: int,
+                 max_steps: int | None = None, record: bool = False) -> None:
+        if episodes < 1:
+            raise ValueError(f"episodes must be >= 1, got {episodes}")
+        self.env = env
+        self.controller = controller
+        self.episodes = episodes
+        self.max_steps = env.episode_steps if max_steps is None else int(max_steps)
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        self.record = record
+        self.hooks = _tile_hooks(env)
+        self.prediction_stride = (controller.prediction_stride
+                                  if controller.prediction_stride is not None
+                                  else env.cfg.model_decimation)
+        if self.prediction_stride < 1:
+            raise ValueError(f"controller {controller.name!r}: prediction_stride must be >= 1")
+
+    def _identity(self) -> tuple[Any, ...]:
+        return (id(self.env), self.controller, self.episodes, self.max_steps, self.record)
+
+    def __hash__(self) -> int:  # static argument of the shared jitted rollout
+        return hash(self._identity())
+
+    def __eq__(self, other: object) -> bool:
+        return (isinstance(other, CellRunner) and other.env is self.env
+                and other._identity() == self._identity())
+
+    def _reset(self, key: jax.Array, level: jax.Array | None) -> EnvState:
+        env, n = self.env, self.episodes
+        k_env, k_tile = jax.random.split(key)
+        env_keys = jax.random.split(k_env, n)
+        if level is None:
+            return jax.vmap(env.reset)(env_keys)
+        fixed = self.hooks.cfg.fixed_type
+        if fixed is None:
+            raise ValueError("a level needs an env with one terrain type (build_env(robot, "
+                             "terrain='<type name>')); this env mixes types: pass level=None")
+        tiles = self.hooks.cfg.tiles
+        terrains = jax.vmap(lambda k: generate(int(fixed), level, k, tiles))(
+            jax.random.split(k_tile, n))
+        return jax.vmap(env.reset_with_terrain)(env_keys, terrains)
+
+    def _act(self, ctrl: Any, state: EnvState, key: jax.Array
+             ) -> tuple[jax.Array, Any, dict[str, jax.Array]]:
+        actions, ctrl, info = self.controller.act(ctrl, state, key)
+        want = (self.episodes, self.env.action_size)
+        if tuple(actions.shape) != want:
+            raise ValueError(f"controller {self.controller.name!r} returned actions of shape "
+                             f"{tuple(actions.shape)}; expected (B, na) = {want}")
+        pred = info.get(PREDICTED_COM)
+        if pred is not None and (pred.ndim != 3 or pred.shape[0] != self.episodes):
+            raise ValueError(f"controller {self.controller.name!r}: info['{PREDICTED_COM}'] has "
+                             f"shape {tuple(pred.shape)}; expected (B={self.episodes}, H+1, dx)")
+        return actions, ctrl, info
+
+    def _rollout(self, key: jax.Array, level: jax.Array | None
+                 ) -> tuple[EpisodeTally, dict[str, Any] | None]:
+        env = self.env
+        k_reset, k_ctrl, k_loop = jax.random.split(key, 3)
+        s0 = self._reset(k_reset, level)
+        c0 = self.controller.init(k_ctrl, s0)
+        tally0 = init_tally(step_record(s0), s0.info.terrain.goal_x)
+        decimation = env.cfg.model_decimation
+        record = self.record
+
+        def body(carry: tuple, t: jax.Array) -> tuple[tuple, dict[str, jax.Array] | None]:
+            state, ctrl, tally, k = carry
+            k, k_act = jax.random.split(k)
+            actions, ctrl, info = self._act(ctrl, state, k_act)
+            refresh = ((t + 1) % decimation) == 0  # depth at 10 Hz, fresh at times 0, 5, ...
+            state = jax.vmap(env.step, in_axes=(0, 0, None))(state, actions, refresh)
+            tally = update_tally(tally, step_record(state))
+            out = None
+            if record:
+                out = {"qpos": state.data.qpos[0], "done": state.done[0]}
+                if PREDICTED_COM in info:
+                    out[PREDICTED_COM] = info[PREDICTED_COM][0]
+            return (state, ctrl, tally, k), out
+
+        (_, _, tally, _), outs = jax.lax.scan(body, (s0, c0, tally0, k_loop),
+                                              jnp.arange(self.max_steps))
+        trace = None
+        if record:
+            trace = dict(outs)
+            trace["qpos0"] = s0.data.qpos[0]
+            trace["terrain"] = jax.tree.map(lambda x: x[0], s0.info.terrain)
+        return tally, trace
+
+    def __call__(self, key: jax.Array, level: int | None = None) -> CellResult:
+        lv = None if level is None else jnp.asarray(level, jnp.int32)
+        tally, raw = _run_cell(self, key, lv)
+        tally = jax.tree.map(np.asarray, tally)
+        summary = summarize(tally, self.env.dt)
+        per_episode = {f.name: getattr(tally, f.name) for f in dataclasses.fields(EpisodeTally)}
+        trace = None if raw is None else self._trace(jax.tree.map(np.asarray, raw), tally)
+        return CellResult(episodes=self.episodes, per_episode=per_episode, trace=trace,
+                          **summary)
+
+    def _trace(self, raw: dict[str, Any], tally: EpisodeTally) -> EpisodeTrace:
+        """Cut env 0's recorded arrays to its first episode's states."""
+        qpos = np.concatenate([raw["qpos0"][None], raw["qpos"]], axis=0)  # (T + 1, nq)
+        # done at step L (1-based): states 0..L-1 belong to the first episode.
+        n_states = int(tally.length[0]) if not tally.running[0] else qpos.shape[0]
+        pred = raw.get(PREDICTED_COM)
+        if pred is not None:
+            pred = pred[:min(n_states, pred.shape[0])]
+        return EpisodeTrace(qpos=qpos[:n_states], predicted_com=pred, terrain=raw["terrain"],
+                            dt=self.env.dt, prediction_stride=int(self.prediction_stride),
+                            success=bool(tally.success[0]),
+                            terminated=bool(tally.terminated[0]))
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _run_cell(runner: CellRunner, key: jax.Array, level: jax.Array | None
+              ) -> tuple[EpisodeTally, dict[str, Any] | None]:
+    return runner._rollout(key, level)
+
+
+def evaluate_cell(env: LocomotionEnv, controller: Controller, episodes: int, key: jax.Array,
+                  record: bool = False, *, level: int | None = None,
+                  max_steps: int | None = None) -> CellResult:
+    """Evaluate ``episodes`` first episodes in parallel (see the module docstring).
+
+    Builds a :class:`CellRunner` per call (equal runners share their compilation); every
+    level of a fixed-type env reuses one compilation.
+    """
+    return CellRunner(env, controller, episodes, max_steps=max_steps, record=record)(key, level)
+
+
+def cell_key(seed: int, terrain: TerrainType, level: int) -> jax.Array:
+    """The PRNG key of one (terrain, level) cell."""
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), int(terrain))
+    return jax.random.fold_in(key, int(level))
+
+
+# ------------------------------------------------------------------------------------------
+# Full evaluation
+# ------------------------------------------------------------------------------------------
+
+ControllerFactory = Callable[[LocomotionEnv], Controller]
+"""Builds the controller for one env (sizes, checkpoint); called once per terrain type."""
+
+
+def _check_env(env: LocomotionEnv, ttype: TerrainType, env_cfg: EnvConfig) -> None:
+    hooks = _tile_hooks(env)
+    if hooks.cfg.fixed_type != ttype:
+        raise ValueError(f"env for {ttype.name} has tile type {hooks.cfg.fixed_type!r}; build it "
+                         f"with build_env(robot, terrain={ttype.name.lower()!r})")
+    if env.cfg.fixed_command != env_cfg.fixed_command:
+        raise ValueError(f"env for {ttype.name} has fixed_command {env.cfg.fixed_command}; the "
+                         f"evaluation needs {env_cfg.fixed_command} (EvalConfig.env_config())")
+
+
+def trace_filename(terrain: TerrainType, level: int) -> str:
+    """File name of a cell's trace under ``trace_dir``."""
+    return f"trace_{terrain.name.lower()}_L{int(level)}.npz"
+
+
+def evaluate(robot: str, method: str, planner: str, controller_factory: ControllerFactory,
+             cfg: EvalConfig, *, trace_dir: Path | None = None,
+             on_row: Callable[[dict[str, Any]], None] | None = None,
+             env_factory: Callable[[TerrainType], LocomotionEnv] | None = None
+             ) -> list[dict[str, Any]]:
+    """Evaluate one controller on every (terrain, level) of ``cfg``; one row per cell.
+
+    Rows have keys ``robot, method, planner, terrain, level, episodes, success_rate,
+    mean_return`` plus ``std_return, mean_distance, fall_rate, timeout_rate, unfinished_rate,
+    mean_length_s, command_vx, seed, max_steps`` (and ``trace``: the file name under
+    ``trace_dir`` when given; env 0's first episode of every cell is then saved there).
+    ``method`` and ``planner`` are labels (e.g. "vip-loco", "mppi" / "none").
+    ``on_row`` is called with each row as soon as it is ready (progress, partial saves).
+    ``env_factory(terrain_type) -> env`` replaces the default
+    ``build_env(robot, terrain=<type>, cfg=cfg.env_config(), curriculum=False)`` (custom tiles,
+    or reusing an env whose rollout is already compiled); its env must be of that type and
+    use the evaluation command.
+    """
+    rows: list[dict[str, Any]] = []
+    env_cfg = cfg.env_config()
+    record = trace_dir is not None
+    for ttype in cfg.terrains:
+        if env_factory is None:
+            env = build_env(robot, terrain=ttype.name.lower(), cfg=env_cfg,
+                            level=int(cfg.levels[0]), curriculum=False)
+        else:
+            env = env_factory(ttype)
+        _check_env(env, ttype, env_cfg)
+        runner = CellRunner(env, controller_factory(env), cfg.episodes,
+                            max_steps=cfg.max_steps, record=record)
+        for level in cfg.levels:
+            res = runner(cell_key(cfg.seed, ttype, level), int(level))
+            row: dict[str, Any] = {"robot": robot, "method": method, "planner": planner,
+                                   "terrain": ttype.name.lower(), "level": int(level)}
+            row.update(res.metrics())
+            row.update({"command_vx": float(cfg.command_vx), "seed": int(cfg.seed),
+                        "max_steps": runner.max_steps})
+            if record and res.trace is not None:
+                name = trace_filename(ttype, level)
+                save_trace(res.trace, Path(trace_dir) / name)
+                row["trace"] = name
+            rows.append(row)
+            if on_row is not None:
+                on_row(row)
+    return rows
+
+
+# ------------------------------------------------------------------------------------------
+# Results files
+# ------------------------------------------------------------------------------------------
+
+def _plain(x: Any) -> Any:
+    """JSON-ready copy: enums -> lower-case names, dataclasses -> dicts, numpy -> Python."""
+    if isinstance(x, enum.Enum):
+        return x.name.lower()
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return {f.name: _plain(getattr(x, f.name)) for f in dataclasses.fields(x)}
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, Path):
+        return str(x)
+    if x is None or isinstance(x, (bool, int, float, str)):
+        return x
+    raise TypeError(f"cannot write a {type(x).__name__} to a results file")
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def run_metadata(cfg: EvalConfig | None = None, **extra: Any) -> dict[str, Any]:
+    """Provenance for results.json: time, versions, backend, and the eval config."""
+    import viploco  # noqa: PLC0415  (version only)
+    meta: dict[str, Any] = {
+        "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(),
+        "viploco_version": getattr(viploco, "__version__", "unknown"),
+        "jax_version": jax.__version__, "backend": jax.default_backend(),
+        "devices": [str(d) for d in jax.devices()], "python": platform.python_version()}
+    if cfg is not None:
+        meta["eval_config"] = _plain(cfg)
+    meta.update(extra)
+    return meta
+
+
+def write_results(rows: Sequence[dict[str, Any]], out_dir: Path,
+                  metadata: dict[str, Any] | None = None) -> tuple[Path, Path]:
+    """Write ``results.json`` ({format, metadata, rows}) and ``results.csv`` (one line per row,
+    columns = union of the rows' keys in first-seen order) under ``out_dir``, each atomically
+    (temporary file, then rename). Returns (json path, csv path)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = [_plain(dict(r)) for r in rows]
+    doc = {"format": RESULTS_FORMAT, "metadata": _plain(dict(metadata or {})), "rows": rows}
+    json_path, csv_path = out / "results.json", out / "results.csv"
+    _atomic_write(json_path, json.dumps(doc, indent=2, allow_nan=True) + "\n")
+    columns: list[str] = []
+    for r in rows:
+        columns += [k for k in r if k not in columns]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    _atomic_write(csv_path, buf.getvalue())
+    return json_path, csv_path
+
+
+def _parse_cell(text: str) -> Any:
+    if text == "":
+        return None
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return {"True": True, "False": False}.get(text, text)
+
+
+def read_results(path: Path) -> list[dict[str, Any]]:
+    """Rows of a results.json (or results.csv; numbers parsed back, empty cells -> None)."""
+    path = Path(path)
+    if path.suffix == ".csv":
+        with path.open(newline="", encoding="utf-8") as fh:
+            return [{k: _parse_cell(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    if isinstance(doc, list):
+        return doc
+    if doc.get("format") != RESULTS_FORMAT:
+        raise ValueError(f"{path}: not a viploco results file (format {doc.get('format')!r}, "
+                         f"expected {RESULTS_FORMAT!r})")
+    return list(doc["rows"])
+
+
+def read_metadata(path: Path) -> dict[str, Any]:
+    """The ``metadata`` of a results.json."""
+    doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    return dict(doc.get("metadata", {})) if isinstance(doc, dict) else {}

@@ -1,0 +1,183 @@
+"""Figures: success rate / return vs level (Fig. 4 style) and predicted vs actual CoM height
+(Fig. 5 style). matplotlib with the Agg backend (no display needed)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from viploco.evaluation.controller import COM_HEIGHT_INDEX  # noqa: E402
+from viploco.evaluation.evaluate import EpisodeTrace, load_trace, read_results  # noqa: E402
+from viploco.terrain.types import TerrainType  # noqa: E402
+
+NO_PLANNER = ("", "none", "no", "off", "null")
+"""``planner`` labels that mean "policy only" (the line is labelled by the method alone)."""
+
+
+def _save(fig: plt.Figure, out_png: Path) -> Path:
+    out = Path(out_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.stem}.", suffix=".png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    finally:
+        plt.close(fig)
+    return out
+
+
+def line_label(row: dict[str, Any], with_robot: bool = False) -> str:
+    """Legend label of a row: "method", "method + planner", prefixed by the robot if asked."""
+    method = str(row.get("method", "?"))
+    planner = row.get("planner")
+    label = method if planner is None or str(planner).lower() in NO_PLANNER else (
+        f"{method} + {planner}")
+    return f"{row.get('robot', '?')}: {label}" if with_robot else label
+
+
+def _terrain_order(names: Sequence[str]) -> list[str]:
+    rank = {t.name.lower(): int(t) for t in TerrainType}
+    return sorted(set(names), key=lambda n: (rank.get(n, len(rank)), n))
+
+
+def aggregate(rows: Sequence[dict[str, Any]], key: str
+              ) -> dict[tuple[str, str], dict[int, tuple[float, float, int]]]:
+    """{(line label, terrain): {level: (mean, std, n)}} of ``key`` over rows (e.g. seeds or
+    files) sharing robot, method, planner, terrain and level."""
+    with_robot = len({r.get("robot") for r in rows}) > 1
+    acc: dict[tuple[str, str], dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        value = r.get(key)
+        if value is None:
+            continue
+        acc[(line_label(r, with_robot), str(r["terrain"]))][int(r["level"])].append(float(value))
+    return {k: {lv: (float(np.mean(v)), float(np.std(v)), len(v)) for lv, v in sorted(d.items())}
+            for k, d in acc.items()}
+
+
+def plot_success_return(results_files: Sequence[Path], out_png: Path,
+                        title: str | None = None) -> Path:
+    """Fig. 4: one column per terrain; top row success rate [%] vs level, bottom row mean
+    return vs level; one line per (method, planner) (and robot, when several) over all
+    files. Cells repeated across files (seeds) are averaged, with a +-1 std band."""
+    rows: list[dict[str, Any]] = []
+    for f in results_files:
+        rows += read_results(Path(f))
+    if not rows:
+        raise ValueError(f"no result rows in {[str(f) for f in results_files]}")
+    terrains = _terrain_order([str(r["terrain"]) for r in rows])
+    success, returns = aggregate(rows, "success_rate"), aggregate(rows, "mean_return")
+    labels = sorted({label for label, _ in success} | {label for label, _ in returns})
+    colors = {lb: plt.get_cmap("tab10")(i % 10) for i, lb in enumerate(labels)}
+    ncol = len(terrains)
+    fig, axes = plt.subplots(2, ncol, figsize=(3.0 * ncol + 0.5, 5.6), squeeze=False,
+                             sharex="col")
+    for j, terrain in enumerate(terrains):
+        for i, (table, scale) in enumerate(((success, 100.0), (returns, 1.0))):
+            ax = axes[i, j]
+            for label in labels:
+                cells = table.get((label, terrain))
+                if not cells:
+                    continue
+                lv = np.array(list(cells))
+                mean = np.array([cells[k][0] for k in cells]) * scale
+                std = np.array([cells[k][1] for k in cells]) * scale
+                ax.plot(lv, mean, marker="o", ms=3, lw=1.5, color=colors[label], label=label)
+                if np.any(std > 0):
+                    ax.fill_between(lv, mean - std, mean + std, color=colors[label], alpha=0.15,
+                                    lw=0)
+            ax.grid(alpha=0.3)
+            if i == 0:
+                ax.set_title(terrain.replace("_", " "))
+                ax.set_ylim(-5, 105)
+            else:
+                ax.set_xlabel("level")
+        axes[0, 0].set_ylabel("success rate [%]")
+        axes[1, 0].set_ylabel("mean return")
+    seen: dict[str, Any] = {}
+    for ax in axes.ravel():
+        for handle, name in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(name, handle)
+    fig.legend(list(seen.values()), list(seen.keys()), loc="lower center",
+               ncol=min(len(seen), 5), frameon=False, bbox_to_anchor=(0.5, -0.02))
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    return _save(fig, out_png)
+
+
+def plot_com_prediction(trace: EpisodeTrace | Path, out_png: Path,
+                        horizons: Sequence[int] | None = None, title: str | None = None) -> Path:
+    """Fig. 5: actual base (CoM-state) height over the episode (black) vs the planner's
+    predictions made ``k`` prediction steps earlier (red: k = 1, one step ahead; lighter
+    dashed: the other ``horizons``, default (1, H)). The prediction made at time t for step
+    k lands at time t + k * prediction_stride * dt. Without predictions only the actual
+    height is drawn. The terrain surface under the base is drawn in grey for reference."""
+    tr = load_trace(Path(trace)) if not isinstance(trace, EpisodeTrace) else trace
+    t = tr.time
+    fig, ax = plt.subplots(figsize=(7.0, 3.2))
+    ground = _surface_under(tr)
+    if ground is not None:
+        ax.fill_between(t, np.minimum(ground.min(), tr.base_height.min()) - 0.05, ground,
+                        color="0.85", lw=0, label="terrain under base")
+    ax.plot(t, tr.base_height, color="k", lw=1.8, label="actual")
+    pred = tr.predicted_com
+    if pred is not None and pred.shape[1] > 1:
+        h_max = pred.shape[1] - 1
+        ks = sorted({1, h_max}) if horizons is None else sorted(set(int(k) for k in horizons))
+        bad = [k for k in ks if not 1 <= k <= h_max]
+        if bad:
+            raise ValueError(f"horizons {bad} outside 1..{h_max} (the trace predicts H={h_max} "
+                             "steps)")
+        for n, k in enumerate(ks):
+            shift = k * tr.prediction_stride
+            times = (np.arange(pred.shape[0]) + shift) * tr.dt
+            keep = times <= t[-1] + 1e-9
+            ax.plot(times[keep], pred[keep, k, COM_HEIGHT_INDEX], color="tab:red",
+                    lw=1.4 if n == 0 else 1.0, ls="-" if n == 0 else "--",
+                    alpha=1.0 if n == 0 else 0.55,
+                    label=f"predicted {k} step{'s' if k > 1 else ''} ahead "
+                          f"({shift * tr.dt:.2f} s)")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("base height [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8, frameon=False)
+    outcome = "success" if tr.success else ("fell" if tr.terminated else "no success")
+    ax.set_title(title if title is not None else f"CoM height ({outcome})")
+    fig.tight_layout()
+    return _save(fig, out_png)
+
+
+def _surface_under(tr: EpisodeTrace) -> np.ndarray:
+    """(L,) height [m] of the terrain surface under the base, counting only boxes whose
+    bottom is below the base (so a crawl bar overhead is not "the ground")."""
+    import jax  # noqa: PLC0415
+    import jax.numpy as jnp  # noqa: PLC0415
+
+    from viploco.terrain import queries  # noqa: PLC0415
+
+    ter = tr.terrain
+    center, half, rot = (jnp.asarray(x) for x in (ter.box_center, ter.box_half, ter.box_rot))
+    bottom = center[:, 2] - jnp.sum(jnp.abs(rot[:, 2, :]) * half, axis=-1)  # (NB,)
+    active = jnp.asarray(ter.box_active, bool)
+
+    def one(p: jax.Array) -> jax.Array:
+        below = active & (bottom < p[2])
+        return queries.surface_height_arrays(center, half, rot, below,
+                                             jnp.asarray(ter.ground_z), p[None, 0:2])[0]
+
+    return np.asarray(jax.vmap(one)(jnp.asarray(tr.qpos[:, 0:3], jnp.float32)))
