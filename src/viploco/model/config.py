@@ -1,0 +1,245 @@
+"""Configuration of the internal model (RSSM with kinodynamic CoM state).
+
+Numbers come from ``shared/reference/method_numbers.md`` (VIP-Loco paper and the
+authors' code). ``InternalModelConfig`` holds every hyper-parameter of the model,
+its loss and its optimiser exactly once; ``ModelDims`` holds the data sizes
+(proprioception, action, joints, depth image), which come from the robot / the
+data and are never hard-coded.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover
+    from viploco.model.state import ModelBatch
+
+COM_BASE_DIM = 12
+"""CoM part of the kinodynamic state: pos (3), rpy (3), lin vel (3), ang vel (3)."""
+
+
+class Objective(enum.Enum):
+    """Representation-learning objective of the internal model."""
+
+    VARIATIONAL = "variational"
+    """Paper Eq. 2: reward/value NLL, balanced KL, cloning, CoM MSE, reconstruction."""
+    CONSISTENCY = "consistency"
+    """Ablation: TD-MPC2 latent consistency instead of KL + reconstruction."""
+
+
+@dataclasses.dataclass(frozen=True)
+class InternalModelConfig:
+    """Hyper-parameters of the internal model, its loss and its optimiser."""
+
+    # --- sizes -------------------------------------------------------------
+    deter: int = 512
+    """GRU (deterministic) state size h."""
+    hidden: int = 512
+    """Hidden width of the GRU input layer and of the prior / posterior nets."""
+    stoch: int = 32
+    """Number of categorical latents in z."""
+    classes: int = 32
+    """Classes per categorical latent."""
+    enc_layers: int = 2
+    """Proprioception encoder / decoder MLP depth."""
+    enc_units: int = 512
+    """Proprioception encoder / decoder MLP width."""
+    cnn_depth: int = 16
+    """Depth-CNN channel multiplier (channels cnn_depth * 2**stage)."""
+    cnn_kernel: int = 4
+    """Depth-CNN kernel size (stride 2 per stage)."""
+    cnn_min_res: int = 4
+    """The depth CNN halves the image until this resolution (64 -> 4: 4 stages)."""
+    head_layers: int = 2
+    """Depth of the head MLPs (reward, value, policy, CoM estimator, CoM dynamics)."""
+    head_units: int = 512
+    """Width of the head MLPs."""
+
+    # --- distributions -----------------------------------------------------
+    unimix: float = 0.01
+    """Uniform mixture weight of the categorical latents."""
+    head_std_min: float = 0.1
+    """Lower bound of the learned Normal std of the heads."""
+    head_std_max: float = 1.0
+    """Upper bound of the learned Normal std of the heads."""
+
+    # --- KL (DreamerV3 balancing) -----------------------------------------
+    kl_dyn: float = 0.5
+    """Weight of KL(sg(posterior) || prior) (trains the prior)."""
+    kl_rep: float = 0.1
+    """Weight of KL(posterior || sg(prior)) (trains the posterior)."""
+    free_bits: float = 1.0
+    """Each KL term is clamped from below at this many nats."""
+
+    # --- Eq. 2 term weights (variational objective) -----------------------
+    reward_scale: float = 0.2
+    """Reward NLL weight (head loss scale 0.2)."""
+    value_scale: float = 0.2
+    """Value NLL weight (head loss scale 0.2)."""
+    kl_scale: float = 1.0
+    """beta of Eq. 2, multiplies kl_dyn * dyn + kl_rep * rep."""
+    cloning_scale: float = 0.2
+    """Action-cloning NLL weight (head loss scale 0.2)."""
+    com_post_scale: float = 1.0
+    """Weight of the posterior CoM MSE ||x_t - p^x(e_t, h_t)||^2."""
+    com_prior_scale: float = 1.0
+    """Weight of the prior CoM MSE ||x_{t+1} - d^x(h, x_t)||^2."""
+    recon_proprio_scale: float = 1.0
+    """Weight of the proprioception reconstruction (symlog MSE)."""
+    recon_depth_scale: float = 1.0
+    """Weight of the depth reconstruction (MSE)."""
+
+    # --- kinodynamic prior -------------------------------------------------
+    dt: float = 0.1
+    """Model step [s] used by the explicit Euler rigid-body prior (10 Hz; the
+    public code integrates with 0.2 s, a bug)."""
+
+    # --- objective ----------------------------------------------------------
+    objective: Objective = Objective.VARIATIONAL
+    """Variational (Eq. 2) or TD-MPC2-style consistency (ablation)."""
+    consistency_scale: float = 20.0
+    """TD-MPC2 consistency coefficient."""
+    consistency_reward_scale: float = 0.1
+    """TD-MPC2 reward coefficient (replaces reward_scale under CONSISTENCY)."""
+    consistency_value_scale: float = 0.1
+    """TD-MPC2 value coefficient (replaces value_scale under CONSISTENCY)."""
+    consistency_rho: float = 0.5
+    """TD-MPC2 temporal weight rho**k over the open-loop rollout."""
+    consistency_horizon: int = 3
+    """Open-loop rollout length of the consistency loss (TD-MPC2 horizon)."""
+
+    # --- imagination ---------------------------------------------------------
+    imag_horizon: int = 5
+    """Number of imagined x's given to the actor (Alg. 1, H)."""
+
+    # --- optimiser ----------------------------------------------------------
+    lr: float = 1e-4
+    """Adam learning rate."""
+    adam_eps: float = 1e-8
+    """Adam epsilon."""
+    grad_clip: float = 1000.0
+    """Global-norm gradient clip."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.objective, str):
+            try:
+                object.__setattr__(self, "objective", Objective(self.objective))
+            except ValueError as err:
+                choices = [o.value for o in Objective]
+                raise ValueError(
+                    f"InternalModelConfig.objective={self.objective!r} is unknown; "
+                    f"use one of {choices}."
+                ) from err
+        for name in (
+            "deter", "hidden", "stoch", "classes", "enc_layers", "enc_units", "cnn_depth",
+            "cnn_kernel", "cnn_min_res", "head_layers", "head_units", "consistency_horizon",
+            "imag_horizon",
+        ):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"InternalModelConfig.{name} must be >= 1, got "
+                                 f"{getattr(self, name)}.")
+        if not 0.0 <= self.unimix < 1.0:
+            raise ValueError(f"InternalModelConfig.unimix must be in [0, 1), got {self.unimix}.")
+        if not 0.0 < self.head_std_min < self.head_std_max:
+            raise ValueError(
+                "InternalModelConfig needs 0 < head_std_min < head_std_max, got "
+                f"{self.head_std_min}, {self.head_std_max}."
+            )
+        if self.dt <= 0.0:
+            raise ValueError(f"InternalModelConfig.dt must be > 0 [s], got {self.dt}.")
+
+    @property
+    def stoch_flat(self) -> int:
+        """Flattened size of z (stoch * classes)."""
+        return self.stoch * self.classes
+
+
+# Fields that only shape the loss or the optimiser: a config passed to
+# `model_loss` / `train_step` may differ from the one the parameters were built
+# with in these fields, and in no other.
+LOSS_FIELDS: tuple[str, ...] = (
+    "kl_dyn", "kl_rep", "free_bits", "reward_scale", "value_scale", "kl_scale",
+    "cloning_scale", "com_post_scale", "com_prior_scale", "recon_proprio_scale",
+    "recon_depth_scale", "objective", "consistency_scale", "consistency_reward_scale",
+    "consistency_value_scale", "consistency_rho", "consistency_horizon", "imag_horizon",
+    "lr", "adam_eps", "grad_clip",
+)
+
+
+def check_compatible(built: InternalModelConfig, given: InternalModelConfig) -> None:
+    """Raise if ``given`` changes a field that shapes the networks of ``built``."""
+    diff = [
+        f.name for f in dataclasses.fields(InternalModelConfig)
+        if f.name not in LOSS_FIELDS and getattr(built, f.name) != getattr(given, f.name)
+    ]
+    if diff:
+        raise ValueError(
+            f"The config passed to the model loss differs from the one the parameters were "
+            f"built with in {diff}; only loss/optimiser fields may differ. Rebuild the "
+            f"parameters with init_params(key, cfg, dims) or pass cfg=params.cfg."
+        )
+
+
+def small_model_config() -> InternalModelConfig:
+    """Tiny sizes for CPU tests; every other field keeps its default."""
+    return dataclasses.replace(
+        InternalModelConfig(),
+        deter=32, hidden=32, stoch=4, classes=4, enc_units=32, cnn_depth=2, head_units=32,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelDims:
+    """Data sizes of the internal model (from the robot spec or from the data)."""
+
+    proprio: int
+    """P: size of the proprioception vector."""
+    action: int
+    """na: size of the action."""
+    joints: int
+    """nj: number of joints in the kinodynamic state (TronA1-W: 8, incl. wheels)."""
+    depth_hw: tuple[int, int] = (64, 64)
+    """(H, W) of the depth image."""
+
+    def __post_init__(self) -> None:
+        for name in ("proprio", "action", "joints"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"ModelDims.{name} must be >= 1, got {getattr(self, name)}.")
+        object.__setattr__(self, "depth_hw", tuple(int(v) for v in self.depth_hw))
+
+    @property
+    def com(self) -> int:
+        """dx = 12 + 2 nj: size of the kinodynamic state x."""
+        return COM_BASE_DIM + 2 * self.joints
+
+    def cnn_stages(self, cfg: InternalModelConfig) -> int:
+        """Number of stride-2 stages that take the depth image down to cfg.cnn_min_res."""
+        h, w = self.depth_hw
+        ratio = h / cfg.cnn_min_res
+        stages = int(round(math.log2(ratio))) if ratio > 0 else -1
+        if h != w or stages < 1 or cfg.cnn_min_res * 2**stages != h:
+            raise ValueError(
+                f"Depth image {self.depth_hw} cannot be halved down to "
+                f"{cfg.cnn_min_res}x{cfg.cnn_min_res}: it must be square with side "
+                f"cnn_min_res * 2**k (k >= 1). Change the image size or cnn_min_res."
+            )
+        return stages
+
+    @classmethod
+    def from_batch(cls, batch: ModelBatch) -> ModelDims:
+        """Read the sizes off a ``ModelBatch`` (or any object with the same fields)."""
+        dx = int(batch.com_state.shape[-1])
+        if dx <= COM_BASE_DIM or (dx - COM_BASE_DIM) % 2:
+            raise ValueError(
+                f"com_state has {dx} entries; it must be 12 + 2*nj (pos, rpy, lin vel, "
+                f"ang vel, q, qdot)."
+            )
+        return cls(
+            proprio=int(batch.proprio.shape[-1]),
+            action=int(batch.action.shape[-1]),
+            joints=(dx - COM_BASE_DIM) // 2,
+            depth_hw=tuple(batch.depth.shape[-2:]),
+        )

@@ -1,0 +1,293 @@
+"""Pure-function API of the internal model (RSSM with kinodynamic state).
+
+One model step (10 Hz), following Alg. 1 of the paper::
+
+    h_t   = g(h_{t-1}, z_{t-1}, x_{t-1}, a_{t-1})          GRU cell
+    prior: z_t ~ d^z(h_t),      x_t = d^x(h_t, x_{t-1})      (rigid-body Euler step)
+    post:  z_t ~ p^z(e_t, h_t), x_t = p^x(e_t, h_t)          (base xy = 0, the new anchor)
+
+Every function is batched over a leading axis ``B``, takes explicit PRNG keys
+and works under ``jit`` / ``vmap`` / ``scan``. Positions follow the anchor
+convention of :mod:`viploco.model.state`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import distrax
+import jax
+import jax.numpy as jnp
+
+from viploco.model.config import InternalModelConfig, ModelDims
+from viploco.model.latent import mode_onehot, sample_straight_through, symlog
+from viploco.model.networks import InternalModel
+from viploco.model.state import InternalModelParams, ModelState, ObserveStats
+
+Array = jax.Array
+
+
+def _module(params: InternalModelParams) -> InternalModel:
+    return InternalModel(params.cfg, params.dims)
+
+
+def _apply(params: InternalModelParams, method: Any, *args: Any) -> Any:
+    return _module(params).apply({"params": params.variables}, *args, method=method)
+
+
+def init_params(key: Array, cfg: InternalModelConfig, dims: ModelDims) -> InternalModelParams:
+    """Initialise all networks of the internal model.
+
+    Args:
+      key: PRNG key.
+      cfg: model config.
+      dims: data sizes (see ``ModelDims.from_batch``).
+    Returns:
+      Parameters carrying ``cfg`` and ``dims`` as static fields.
+    """
+    dims.cnn_stages(cfg)  # validates the image size early with a clear message
+    proprio = jnp.zeros((1, dims.proprio))
+    depth = jnp.zeros((1,) + dims.depth_hw)
+    action = jnp.zeros((1, dims.action))
+    module = InternalModel(cfg, dims)
+
+    @jax.jit  # one compilation instead of hundreds of eager op dispatches
+    def init(k: Array) -> Any:
+        # The initialisers draw from the RBG generator seeded by ``key``: same values
+        # per key, about half the XLA compile time of threefry for ~100 initialisers.
+        seed = jax.random.bits(k, (4,), jnp.uint32)
+        rbg = jax.random.wrap_key_data(seed, impl="rbg")
+        return module.init(rbg, proprio, depth, action, method=InternalModel.init_all)
+
+    variables = init(key)
+    return InternalModelParams(variables=variables["params"], cfg=cfg, dims=dims)
+
+
+def initial_state(params: InternalModelParams, batch: int) -> ModelState:
+    """Learned initial state: h0 = tanh(w), z0 = mode of d^z(h0), x0 = 0. Shapes (batch, ...)."""
+    cfg = params.cfg
+    h0 = _apply(params, InternalModel.initial_deter)
+    z0 = mode_onehot(_apply(params, InternalModel.prior_logp, h0))
+    return ModelState(
+        h=jnp.broadcast_to(h0, (batch, cfg.deter)),
+        z=jnp.broadcast_to(z0, (batch, cfg.stoch_flat)),
+        x=jnp.zeros((batch, params.dims.com), h0.dtype),
+    )
+
+
+def _reset(params: InternalModelParams, state: ModelState, action: Array, is_first: Array
+           ) -> tuple[ModelState, Array]:
+    init = initial_state(params, is_first.shape[0])
+    keep = ~is_first.astype(bool)
+    state = jax.tree.map(lambda s, i: jnp.where(keep[:, None], s, i), state, init)
+    return state, jnp.where(keep[:, None], action, 0.0)
+
+
+def _prior(params: InternalModelParams, state: ModelState, action: Array, key: Array
+           ) -> tuple[ModelState, Array]:
+    """One prior step; returns the new state and the prior log-probs (B, stoch, classes)."""
+    h = _apply(params, InternalModel.step_deter, state.h, state.z, state.x, action)
+    logp = _apply(params, InternalModel.prior_logp, h)
+    x = _apply(params, InternalModel.dynamics_x, h, state.x)
+    return ModelState(h=h, z=sample_straight_through(key, logp), x=x), logp
+
+
+def embed(params: InternalModelParams, proprio: Array, depth: Array) -> Array:
+    """Observation embedding e: (B, P), (B, H, W) -> (B, E)."""
+    return _apply(params, InternalModel.embed, proprio, depth)
+
+
+def observe_step_embedded(
+    params: InternalModelParams,
+    prev_state: ModelState,
+    prev_action: Array,
+    embedding: Array,
+    is_first: Array,
+    key: Array,
+) -> tuple[ModelState, ModelState, ObserveStats]:
+    """:func:`observe_step` from a precomputed embedding ``e`` (B, E)."""
+    k_prior, k_post = jax.random.split(key)
+    prev_state, prev_action = _reset(params, prev_state, prev_action, is_first)
+    prior, prior_logp = _prior(params, prev_state, prev_action, k_prior)
+    post_logp = _apply(params, InternalModel.posterior_logp, prior.h, embedding)
+    post = ModelState(
+        h=prior.h,
+        z=sample_straight_through(k_post, post_logp),
+        x=_apply(params, InternalModel.estimate_x, prior.h, embedding),
+    )
+    return post, prior, ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
+
+
+def observe_step(
+    params: InternalModelParams,
+    prev_state: ModelState,
+    prev_action: Array,
+    proprio: Array,
+    depth: Array,
+    is_first: Array,
+    key: Array,
+) -> tuple[ModelState, ModelState, ObserveStats]:
+    """One posterior step.
+
+    Where ``is_first`` is set, ``prev_state`` is replaced by :func:`initial_state`
+    and ``prev_action`` by zeros before the GRU update.
+
+    Args:
+      params: model parameters.
+      prev_state: state y_{t-1}, leaves (B, ...).
+      prev_action: (B, na) action applied during the previous model step.
+      proprio: (B, P) proprioception at t.
+      depth: (B, H, W) depth image at t, in [-0.5, 0.5].
+      is_first: (B,) bool, first step of an episode.
+      key: PRNG key.
+    Returns:
+      (post_state, prior_state, stats): posterior y_t (x xy = 0), prior y_t (same h,
+      x Euler-integrated from prev_state.x), and the two latent distributions.
+    """
+    e = embed(params, proprio, depth)
+    return observe_step_embedded(params, prev_state, prev_action, e, is_first, key)
+
+
+def observe_sequence(
+    params: InternalModelParams,
+    prev_action: Array,
+    proprio: Array,
+    depth: Array,
+    is_first: Array,
+    key: Array,
+    start: ModelState | None = None,
+) -> tuple[ModelState, ModelState, ObserveStats]:
+    """Scan :func:`observe_step` over time-major sequences.
+
+    Args:
+      prev_action: (T, B, na) action applied before step t (zeros where unknown).
+      proprio: (T, B, P); depth: (T, B, H, W); is_first: (T, B).
+      start: state before t = 0; default None starts every sequence from the
+        initial state (is_first[0] is then forced to True).
+    Returns:
+      post, prior, stats with leaves (T, B, ...).
+    """
+    t_len, batch = is_first.shape
+    if start is None:
+        start = initial_state(params, batch)
+        is_first = is_first.at[0].set(True)
+    embeddings = embed(params, proprio, depth)  # one big batched encoder call
+    keys = jax.random.split(key, t_len)
+
+    def body(state: ModelState, inp: tuple[Array, ...]) -> tuple[ModelState, Any]:
+        act, emb, first, k = inp
+        post, prior, stats = observe_step_embedded(params, state, act, emb, first, k)
+        return post, (post, prior, stats)
+
+    _, out = jax.lax.scan(body, start, (prev_action, embeddings, is_first, keys))
+    return out
+
+
+def imagine_step(params: InternalModelParams, state: ModelState, action: Array, key: Array
+                 ) -> ModelState:
+    """One prior step y_{t+1} = (g, d^z, d^x)(y_t, a_t). Leaves (B, ...), action (B, na)."""
+    return _prior(params, state, action, key)[0]
+
+
+def imagine_step_with_logp(params: InternalModelParams, state: ModelState, action: Array,
+                           key: Array) -> tuple[ModelState, Array]:
+    """:func:`imagine_step` also returning the prior log-probs (B, stoch, classes)."""
+    return _prior(params, state, action, key)
+
+
+def feature(state: ModelState) -> Array:
+    """Head input [h, z, symlog(x)]: (B, deter + stoch*classes + dx)."""
+    return jnp.concatenate([state.h, state.z, symlog(state.x)], axis=-1)
+
+
+def reward_from_feature(params: InternalModelParams, feat: Array, action: Array
+                        ) -> distrax.Normal:
+    """Reward distribution from a feature (..., F) and action (..., na); event shape ()."""
+    mean, std = _apply(params, InternalModel.reward, feat, action)
+    return distrax.Normal(mean, std)
+
+
+def value_from_feature(params: InternalModelParams, feat: Array) -> distrax.Normal:
+    """Value distribution from a feature (..., F); event shape ()."""
+    mean, std = _apply(params, InternalModel.value, feat)
+    return distrax.Normal(mean, std)
+
+
+def policy_from_feature(params: InternalModelParams, feat: Array
+                        ) -> distrax.MultivariateNormalDiag:
+    """Internal-policy distribution from a feature (..., F); event shape (na,)."""
+    mean, std = _apply(params, InternalModel.policy, feat)
+    return distrax.MultivariateNormalDiag(mean, std)
+
+
+def decode_from_feature(params: InternalModelParams, feat: Array) -> tuple[Array, Array]:
+    """Decoder means: symlog-proprio (..., P) and depth (..., H, W)."""
+    return _apply(params, InternalModel.decode, feat)
+
+
+def reward(params: InternalModelParams, state: ModelState, action: Array) -> distrax.Normal:
+    """r_phi(r | y, a) over a model step; batch shape (B,). Use ``.mean()`` for a point value."""
+    return reward_from_feature(params, feature(state), action)
+
+
+def value(params: InternalModelParams, state: ModelState) -> distrax.Normal:
+    """V_phi(y); batch shape (B,)."""
+    return value_from_feature(params, feature(state))
+
+
+def policy(params: InternalModelParams, state: ModelState) -> distrax.MultivariateNormalDiag:
+    """Internal policy pi_phi(a | y); batch shape (B,), event shape (na,)."""
+    return policy_from_feature(params, feature(state))
+
+
+def physical_params(params: InternalModelParams) -> tuple[Array, Array]:
+    """Learned mass () [kg] and diagonal inertia (3,) [kg m^2] of the rigid-body prior."""
+    return _apply(params, InternalModel.physical)
+
+
+def imagine_augment(
+    params: InternalModelParams,
+    state_prev: ModelState,
+    prev_action: Array,
+    proprio: Array,
+    depth: Array,
+    is_first: Array,
+    horizon: int | None,
+    key: Array,
+) -> tuple[Array, ModelState]:
+    """Imagination augmentation (Alg. 1).
+
+    k = 0 is the posterior step of :func:`observe_step` with the action actually
+    applied (so the actor sees the same state the model is trained on); the
+    remaining ``horizon - 1`` steps are prior steps with actions sampled from
+    the internal policy pi_phi.
+
+    Args:
+      params: model parameters.
+      state_prev: y_0 (previous model state), leaves (B, ...).
+      prev_action: (B, na) action applied during the previous model step.
+      proprio: (B, P); depth: (B, H, W); is_first: (B,) bool.
+      horizon: number of imagined x's H (None: ``params.cfg.imag_horizon``); static.
+      key: PRNG key.
+    Returns:
+      X: (B, H, dx) imagined kinodynamic states x_1..x_H; positions relative to the
+         current base xy (X[:, 0, :2] == 0).
+      post_state: y_1, the posterior state that seeds the next cycle.
+    """
+    horizon = params.cfg.imag_horizon if horizon is None else int(horizon)
+    if horizon < 1:
+        raise ValueError(f"imagine_augment needs horizon >= 1, got {horizon}.")
+    k_obs, k_roll = jax.random.split(key)
+    post, _, _ = observe_step(params, state_prev, prev_action, proprio, depth, is_first, k_obs)
+    if horizon == 1:
+        return post.x[:, None], post
+
+    def body(state: ModelState, k: Array) -> tuple[ModelState, Array]:
+        k_act, k_step = jax.random.split(k)
+        action = policy(params, state).sample(seed=k_act)
+        state = imagine_step(params, state, action, k_step)
+        return state, state.x
+
+    _, xs = jax.lax.scan(body, post, jax.random.split(k_roll, horizon - 1))
+    imagined = jnp.concatenate([post.x[None], xs], axis=0)  # (H, B, dx)
+    return jnp.swapaxes(imagined, 0, 1), post

@@ -1,0 +1,91 @@
+"""Geometric queries on one tile: surface height, feet-on-edge, point-in-box.
+
+All functions take a single env's :class:`~viploco.terrain.tiles.Terrain`; vmap them over a
+batch of tiles. Boxes are solid, the ground is the half-space ``z <= ground_z``.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import jax
+import jax.numpy as jnp
+
+if TYPE_CHECKING:
+    from viploco.terrain.tiles import Terrain
+
+_EPS = 1e-9
+_SEAM = 1e-5
+"""Boxes are widened by this [m] along their x and y axes in height queries, so that float32
+seams between adjacent boxes (e.g. stair steps) do not read as holes; heights are unchanged."""
+
+
+def to_box_frame(center: jax.Array, rot: jax.Array, points: jax.Array) -> jax.Array:
+    """Points (P, 3) world -> (P, NB, 3) in each box's frame, R^T (p - c)."""
+    return jnp.einsum("kji,pkj->pki", rot, points[:, None, :] - center[None])
+
+
+def surface_height_arrays(center: jax.Array, half: jax.Array, rot: jax.Array,
+                          active: jax.Array, ground_z: jax.Array, xy: jax.Array) -> jax.Array:
+    """:func:`surface_height` on raw box arrays (NB, ...); ``xy (..., 2)`` -> ``(...)`` [m].
+
+    For each box, the top of the vertical line through xy clipped to the box (a slab test
+    along -z), so pitched boxes (ramps) and their end faces are exact.
+    """
+    shape = xy.shape[:-1]
+    pts = jnp.reshape(xy, (-1, 2))
+    pts = jnp.concatenate([pts, jnp.zeros((pts.shape[0], 1), pts.dtype)], axis=-1)
+    o = to_box_frame(center, rot, pts)  # (P, NB, 3); the line is o + t d, z_world = -t
+    d = -rot[:, 2, :]  # (NB, 3) = R^T (0, 0, -1)
+    inv = 1.0 / jnp.where(jnp.abs(d) < _EPS, _EPS, d)
+    wide = half + jnp.array([_SEAM, _SEAM, 0.0], half.dtype)
+    t1 = (-wide - o) * inv
+    t2 = (wide - o) * inv
+    t_in = jnp.max(jnp.minimum(t1, t2), axis=-1)
+    t_out = jnp.min(jnp.maximum(t1, t2), axis=-1)
+    hit = (t_in <= t_out) & active[None]
+    top = jnp.max(jnp.where(hit, -t_in, -jnp.inf), axis=-1)
+    return jnp.reshape(jnp.maximum(top, ground_z), shape)
+
+
+def surface_height(terrain: Terrain, xy: jax.Array) -> jax.Array:
+    """Top surface height [m] at horizontal points ``xy (..., 2)`` -> ``(...)``.
+
+    The maximum over active boxes of the box's top along the vertical line through xy, and
+    ``ground_z``. Every box counts, overhead ones included: under a crawl bar the "surface" is
+    the bar's top, and a tilt wall reads as its top (this is how scan dots see them).
+    """
+    return surface_height_arrays(terrain.box_center, terrain.box_half, terrain.box_rot,
+                                 terrain.box_active, terrain.ground_z, xy)
+
+
+def on_edge(terrain: Terrain, points: jax.Array, margin: float = 0.05,
+            z_tol: float = 0.05) -> jax.Array:
+    """Which points ``(F, 3)`` [m] are on an edge -> ``(F,)`` bool.
+
+    A point is on an edge when, for some active box with ``box_edge``, it lies within
+    ``margin`` horizontally (in the box frame, either side) of the boundary of the box's top
+    face and within ``z_tol`` of the top face's height. Edge boxes are assumed upright (their
+    top face is the box's +z face). Between adjacent stair steps both the nose of the upper
+    step and the inner corner of the lower step (the back of its top face) count, as in the
+    public edge mask, which marks the cells on both sides of a step.
+    """
+    o = to_box_frame(terrain.box_center, terrain.box_rot, points)  # (F, NB, 3)
+    h = terrain.box_half[None]
+    ax, ay = jnp.abs(o[..., 0]), jnp.abs(o[..., 1])
+    outer = (ax <= h[..., 0] + margin) & (ay <= h[..., 1] + margin)
+    inner = (ax < h[..., 0] - margin) & (ay < h[..., 1] - margin)
+    near_top = jnp.abs(o[..., 2] - h[..., 2]) <= z_tol
+    flag = outer & ~inner & near_top & (terrain.box_edge & terrain.box_active)[None]
+    return jnp.any(flag, axis=-1)
+
+
+def inside_any_box(terrain: Terrain, points: jax.Array) -> jax.Array:
+    """Whether points ``(..., 3)`` [m] lie inside (or on) an active box -> ``(...)`` bool.
+
+    The ground half-space is not included (compare z with ``ground_z`` for that).
+    """
+    shape = points.shape[:-1]
+    o = to_box_frame(terrain.box_center, terrain.box_rot, jnp.reshape(points, (-1, 3)))
+    inside = jnp.all(jnp.abs(o) <= terrain.box_half[None], axis=-1) & terrain.box_active[None]
+    return jnp.reshape(jnp.any(inside, axis=-1), shape)

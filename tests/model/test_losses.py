@@ -1,0 +1,111 @@
+"""Loss targets, both objectives, train_step (loss goes down, no NaN, determinism)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from viploco.model import Objective, com_targets, model_loss
+from viploco.model.losses import masked_mean, shift_time
+
+COMMON = {"model/loss", "model/cloning_nll", "model/com_post_mse", "model/com_prior_mse",
+          "model/kl", "model/kl_dyn", "model/kl_rep", "model/reward_nll", "model/value_nll",
+          "model/post_entropy", "model/prior_entropy", "model/mass", "model/inertia",
+          "model/grad_norm"}
+ONLY = {Objective.VARIATIONAL: {"model/kl_loss", "model/recon_proprio", "model/recon_depth"},
+        Objective.CONSISTENCY: {"model/consistency"}}
+
+
+def test_com_targets_hand_values() -> None:
+    # one env, 3 steps, dx = 14 (nj = 1); base xy = (1, 2), (1.5, 2.5), (9, 9) with a reset at t=2
+    com = jnp.zeros((3, 1, 14))
+    com = com.at[:, 0, 0].set(jnp.array([1.0, 1.5, 9.0])).at[:, 0, 1].set(
+        jnp.array([2.0, 2.5, 9.0]))
+    com = com.at[:, 0, 2].set(0.3).at[:, 0, 6].set(5.0)
+    is_first = jnp.array([[True], [False], [True]])
+    post_t, prior_t, mask = com_targets(com, is_first)
+    np.testing.assert_array_equal(post_t[..., :2], 0.0)
+    np.testing.assert_array_equal(post_t[..., 2:], com[..., 2:])
+    np.testing.assert_allclose(prior_t[1, 0, :2], [0.5, 0.5])
+    np.testing.assert_array_equal(prior_t[..., 2:], com[..., 2:])
+    np.testing.assert_array_equal(mask[:, 0], [False, True, False])
+
+
+def test_shift_and_masked_mean() -> None:
+    a = jnp.arange(4.0)
+    np.testing.assert_array_equal(shift_time(a, 0), a)
+    np.testing.assert_array_equal(shift_time(a, 2, -1.0), [2.0, 3.0, -1.0, -1.0])
+    np.testing.assert_allclose(masked_mean(a, jnp.array([True, False, True, False])), 1.0)
+    np.testing.assert_array_equal(masked_mean(a, jnp.zeros(4, bool)), 0.0)
+
+
+def test_config_mismatch_is_refused(params, batch, cfg) -> None:
+    with pytest.raises(ValueError, match="deter"):
+        jax.eval_shape(lambda p: model_loss(p, batch, jax.random.PRNGKey(0),
+                                            dataclasses.replace(cfg, deter=64)), params)
+    # loss-only changes are fine (traced abstractly, nothing compiled)
+    loss, metrics = jax.eval_shape(lambda p: model_loss(
+        p, batch, jax.random.PRNGKey(0), dataclasses.replace(cfg, kl_scale=2.0)), params)
+    assert loss.shape == ()
+
+
+@pytest.mark.parametrize("objective", list(Objective))
+def test_metrics_complete_scalar_finite(train_runs, objective) -> None:
+    for metrics in train_runs[objective]["history"]:
+        assert set(metrics) == COMMON | ONLY[objective]
+        for name, v in metrics.items():
+            assert v.shape == (), name
+            assert np.isfinite(v), name
+    for leaf in jax.tree.leaves(train_runs[objective]["params"]):
+        assert np.isfinite(np.asarray(leaf)).all()
+
+
+@pytest.mark.parametrize("objective", list(Objective))
+def test_train_steps_reduce_loss(train_runs, objective) -> None:
+    losses = [float(m["model/loss"]) for m in train_runs[objective]["history"]]
+    assert len(losses) >= 10
+    assert losses[-1] < 0.9 * losses[0], losses
+
+
+@pytest.mark.parametrize("objective", list(Objective))
+def test_train_step_deterministic(train_runs, objective) -> None:
+    first = train_runs[objective]["history"][0]
+    again = train_runs[objective]["first_again"]
+    for name in first:
+        np.testing.assert_array_equal(first[name], np.asarray(again[name]), err_msg=name)
+
+
+def test_kl_terms_respect_free_bits(train_runs, cfg) -> None:
+    m = train_runs[Objective.VARIATIONAL]["history"][0]
+    assert m["model/kl_dyn"] >= cfg.free_bits - 1e-6
+    assert m["model/kl_rep"] >= cfg.free_bits - 1e-6
+    np.testing.assert_allclose(
+        m["model/kl_loss"], cfg.kl_dyn * m["model/kl_dyn"] + cfg.kl_rep * m["model/kl_rep"],
+        rtol=1e-5)
+
+
+def test_variational_loss_is_weighted_sum(train_runs, cfg) -> None:
+    m, c = train_runs[Objective.VARIATIONAL]["history"][0], cfg
+    total = (c.reward_scale * m["model/reward_nll"] + c.value_scale * m["model/value_nll"]
+             + c.kl_scale * m["model/kl_loss"] + c.cloning_scale * m["model/cloning_nll"]
+             + c.com_post_scale * m["model/com_post_mse"]
+             + c.com_prior_scale * m["model/com_prior_mse"]
+             + c.recon_proprio_scale * m["model/recon_proprio"]
+             + c.recon_depth_scale * m["model/recon_depth"])
+    np.testing.assert_allclose(m["model/loss"], total, rtol=1e-5)
+
+
+def test_consistency_loss_is_weighted_sum(train_runs, cfg) -> None:
+    m, c = train_runs[Objective.CONSISTENCY]["history"][0], cfg
+    total = (c.consistency_scale * m["model/consistency"]
+             + c.consistency_reward_scale * m["model/reward_nll"]
+             + c.consistency_value_scale * m["model/value_nll"]
+             + c.cloning_scale * m["model/cloning_nll"]
+             + c.com_post_scale * m["model/com_post_mse"]
+             + c.com_prior_scale * m["model/com_prior_mse"])
+    np.testing.assert_allclose(m["model/loss"], total, rtol=1e-5)
+    assert m["model/consistency"] > 0

@@ -1,0 +1,125 @@
+"""Forward API: shapes, anchor convention, reset masking, determinism, imagination."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from viploco.model import GRAVITY, ModelState, Objective, physical_params
+
+
+@pytest.fixture(scope="module")
+def out(params, forward, make_inputs):
+    return forward(params, **make_inputs(jax.random.PRNGKey(1)), key=jax.random.PRNGKey(2))
+
+
+def _assert_state(s: ModelState, lead: tuple[int, ...], cfg, dims) -> None:
+    assert s.h.shape == lead + (cfg.deter,)
+    assert s.z.shape == lead + (cfg.stoch_flat,)
+    assert s.x.shape == lead + (dims.com,)
+    for leaf in jax.tree.leaves(s):
+        assert np.isfinite(np.asarray(leaf)).all()
+
+
+def test_shapes_of_every_output(out, cfg, dims, batch_size) -> None:
+    B = batch_size
+    F = cfg.deter + cfg.stoch_flat + dims.com
+    for name in ("post", "prior", "next", "post_aug", "post_ref", "initial"):
+        _assert_state(out[name], (B,), cfg, dims)
+    assert out["stats"].post_logp.shape == (B, cfg.stoch, cfg.classes)
+    assert out["stats"].prior_logp.shape == (B, cfg.stoch, cfg.classes)
+    assert out["feature"].shape == (B, F)
+    assert out["action"].shape == (B, dims.action)
+    assert out["action_logp"].shape == (B,)
+    for name in ("reward_mean", "reward_std", "value_mean", "value_std"):
+        assert out[name].shape == (B,)
+    assert out["X"].shape == (B, cfg.imag_horizon, dims.com)
+    for leaf in jax.tree.leaves(out):
+        assert np.isfinite(np.asarray(leaf)).all()
+
+
+def test_head_std_bounds(out, cfg) -> None:
+    for name in ("policy_std", "reward_std", "value_std"):
+        s = np.asarray(out[name])
+        assert (s >= cfg.head_std_min - 1e-6).all() and (s <= cfg.head_std_max + 1e-6).all()
+
+
+def test_latent_samples_are_one_hot(out, cfg, batch_size) -> None:
+    B = batch_size
+    for name in ("post", "prior", "next", "initial"):
+        groups = np.asarray(out[name].z).reshape(B, cfg.stoch, cfg.classes)
+        np.testing.assert_allclose(groups.sum(-1), 1.0, atol=1e-6)
+        np.testing.assert_allclose(groups.max(-1), 1.0, atol=1e-6)
+
+
+def test_posterior_xy_is_zero_and_imagination_starts_there(out) -> None:
+    np.testing.assert_array_equal(out["post"].x[:, :2], 0.0)
+    np.testing.assert_array_equal(out["X"][:, 0, :2], 0.0)
+    # X[0] is the posterior of the observe step with the applied action (Alg. 1, k = 0)
+    for a, b in zip(jax.tree.leaves(out["post_aug"]), jax.tree.leaves(out["post_ref"])):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(out["X"][:, 0], out["post_aug"].x, rtol=1e-6, atol=1e-6)
+    # later x's come from the prior: xy move away from the anchor
+    assert np.abs(np.asarray(out["X"][:, 1:, :2])).sum() > 0
+
+
+def test_posterior_and_prior_share_h(out) -> None:
+    np.testing.assert_array_equal(out["post"].h, out["prior"].h)
+
+
+def test_untrained_prior_is_kinematic_extrapolation(params, out, make_inputs, cfg, dims) -> None:
+    """At init d^x outputs force = m|g| (gravity compensated), zero torque and dq̇."""
+    prev = make_inputs(jax.random.PRNGKey(1))["prev_state"].x
+    mass, inertia = physical_params(params)
+    np.testing.assert_allclose([mass, *inertia], 1.0, rtol=1e-6)
+    nj, dt, x = dims.joints, cfg.dt, np.asarray(out["prior"].x)
+    np.testing.assert_allclose(x[:, 0:3], prev[:, 0:3] + dt * prev[:, 6:9], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(x[:, 6:9], prev[:, 6:9], rtol=1e-5, atol=1e-6)
+    w = prev[:, 9:12]
+    np.testing.assert_allclose(x[:, 9:12], w, rtol=1e-5, atol=1e-6)  # I = 1: no gyroscopic term
+    np.testing.assert_allclose(x[:, 12:12 + nj], prev[:, 12:12 + nj] + dt * prev[:, 12 + nj:],
+                               rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(x[:, 12 + nj:], prev[:, 12 + nj:], rtol=1e-5, atol=1e-6)
+    assert GRAVITY[2] < 0
+
+
+def test_reset_masking(params, forward, make_inputs, batch_size) -> None:
+    """is_first replaces the previous state by the initial one and the action by zeros."""
+    key, B = jax.random.PRNGKey(5), batch_size
+    inp = make_inputs(jax.random.PRNGKey(3), is_first=[True] + [False] * (B - 1))
+    reset = forward(params, **inp, key=key)
+    clean = dict(inp, prev_state=reset["initial"], prev_action=jnp.zeros_like(inp["prev_action"]),
+                 is_first=jnp.zeros((B,), bool))
+    ref = forward(params, **clean, key=key)
+    np.testing.assert_allclose(reset["post"].h[0], ref["post"].h[0], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(reset["prior"].x[0], ref["prior"].x[0], rtol=1e-6, atol=1e-6)
+    # the other envs kept their own (random) previous state
+    assert np.abs(np.asarray(reset["post"].h[1:] - ref["post"].h[1:])).max() > 1e-3
+    # the learned initial h is tanh(0) = 0 at init, and x0 = 0
+    np.testing.assert_array_equal(reset["initial"].h, 0.0)
+    np.testing.assert_array_equal(reset["initial"].x, 0.0)
+
+
+def test_determinism_per_key(params, forward, out, make_inputs) -> None:
+    inp = make_inputs(jax.random.PRNGKey(1))
+    same = forward(params, **inp, key=jax.random.PRNGKey(2))
+    for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(same)):
+        np.testing.assert_array_equal(a, b)
+    other = forward(params, **inp, key=jax.random.PRNGKey(3))
+    assert not np.array_equal(out["post"].z, other["post"].z)
+    # deterministic parts do not depend on the key
+    np.testing.assert_array_equal(out["post"].h, other["post"].h)
+    np.testing.assert_array_equal(out["post"].x, other["post"].x)
+
+
+def test_imagination_samples_depend_on_key(train_runs, forward, make_inputs) -> None:
+    """After training, d^x depends on h (zero-initialised output layer at init), so the
+    sampled latents and policy actions change the imagined x's."""
+    params = train_runs[Objective.VARIATIONAL]["params"]
+    inp = make_inputs(jax.random.PRNGKey(1))
+    a = forward(params, **inp, key=jax.random.PRNGKey(2))
+    b = forward(params, **inp, key=jax.random.PRNGKey(3))
+    np.testing.assert_array_equal(a["X"][:, 0], a["post_aug"].x)
+    assert not np.allclose(a["X"][:, 1:], b["X"][:, 1:])
