@@ -21,6 +21,7 @@ from viploco.model import (
     init_params,
     initial_state,
     make_optimizer,
+    model_loss,
     observe_step,
     policy,
     reward,
@@ -36,6 +37,9 @@ DIMS = ModelDims(proprio=9, action=5, joints=4, depth_hw=(16, 16))
 T, B = 6, 3
 TRAIN_STEPS = 12
 TRAIN_LR = 1e-3  # loss-only field: 12 steps at the default 1e-4 move too little to test
+# Test-only XLA option: no LLVM optimisation, roughly a third less compile time on CPU for
+# programs that run in milliseconds anyway.
+FAST_COMPILE = {"xla_backend_optimization_level": 0}
 
 
 @pytest.fixture(scope="session")
@@ -80,22 +84,22 @@ def step_inputs(key: jax.Array, is_first: Any = None) -> dict[str, Any]:
 def _forward(params: Any, prev_state: ModelState, prev_action: jax.Array, proprio: jax.Array,
              depth: jax.Array, is_first: jax.Array, key: jax.Array) -> dict[str, Any]:
     """Every public forward function once, in one compilation."""
+    # imagine_augment(key) runs its posterior step with split(key)[0]: use the same key
+    # here, so post must equal post_aug exactly.
+    k_obs, k_img, k_act = jax.random.split(key, 3)
     post, prior, stats = observe_step(params, prev_state, prev_action, proprio, depth,
-                                      is_first, key)
-    k_img, k_act, k_aug = jax.random.split(key, 3)
+                                      is_first, k_obs)
     pol = policy(params, post)
     action = pol.sample(seed=k_act)
     rew, val = reward(params, post, action), value(params, post)
     xs, post_aug = imagine_augment(params, prev_state, prev_action, proprio, depth, is_first,
-                                   None, k_aug)
-    post_ref = observe_step(params, prev_state, prev_action, proprio, depth, is_first,
-                            jax.random.split(k_aug)[0])[0]
+                                   None, key)
     return dict(
         post=post, prior=prior, stats=stats, next=imagine_step(params, post, action, k_img),
         feature=feature(post), action=action, action_logp=pol.log_prob(action),
         policy_std=pol.stddev(), reward_mean=rew.mean(), reward_std=rew.stddev(),
         value_mean=val.mean(), value_std=val.stddev(), X=xs, post_aug=post_aug,
-        post_ref=post_ref, initial=initial_state(params, B),
+        initial=initial_state(params, B),
     )
 
 
@@ -107,7 +111,7 @@ def make_inputs() -> Any:
 
 @pytest.fixture(scope="session")
 def forward() -> Any:
-    return jax.jit(_forward)
+    return jax.jit(_forward, compiler_options=FAST_COMPILE)
 
 
 def toy_batch(key: jax.Array) -> ModelBatch:
@@ -134,20 +138,37 @@ def batch() -> ModelBatch:
     return toy_batch(jax.random.PRNGKey(42))
 
 
-@pytest.fixture(scope="session")
-def train_runs(params: Any, batch: ModelBatch) -> dict[Objective, dict[str, Any]]:
-    """TRAIN_STEPS jitted train steps per objective with a fixed key; metrics per step."""
-    step = jax.jit(train_step, static_argnames="cfg")
-    runs = {}
+def _train(params: Any, batch: ModelBatch, objective: Objective) -> dict[str, Any]:
+    """TRAIN_STEPS jitted train steps with a fixed key; metrics per step."""
+    cfg = dataclasses.replace(CFG, objective=objective, lr=TRAIN_LR)
+    step = jax.jit(train_step, static_argnames="cfg", compiler_options=FAST_COMPILE)
+    p, opt = params, make_optimizer(cfg).init(params)
     key = jax.random.PRNGKey(7)
-    for objective in Objective:
-        cfg = dataclasses.replace(CFG, objective=objective, lr=TRAIN_LR)
-        p, opt = params, make_optimizer(cfg).init(params)
-        history = []
-        for _ in range(TRAIN_STEPS):
-            p, opt, metrics = step(p, opt, batch, key, cfg)
-            history.append({k: np.asarray(v) for k, v in metrics.items()})
-        # same inputs again: must reproduce the first step exactly
-        _, _, again = step(params, make_optimizer(cfg).init(params), batch, key, cfg)
-        runs[objective] = dict(history=history, params=p, first_again=again)
-    return runs
+    history = []
+    for _ in range(TRAIN_STEPS):
+        p, opt, metrics = step(p, opt, batch, key, cfg)
+        history.append({k: np.asarray(v) for k, v in metrics.items()})
+    # same inputs again: must reproduce the first step exactly
+    _, _, again = step(params, make_optimizer(cfg).init(params), batch, key, cfg)
+    return dict(history=history, params=p, first_again=again)
+
+
+@pytest.fixture(scope="session")
+def train_run(params: Any, batch: ModelBatch) -> dict[str, Any]:
+    """Variational objective (the paper's)."""
+    return _train(params, batch, Objective.VARIATIONAL)
+
+
+@pytest.fixture(scope="session")
+def train_run_consistency(params: Any, batch: ModelBatch) -> dict[str, Any]:
+    """Consistency objective; one more ~15 s compile on CPU, so only slow tests use it."""
+    return _train(params, batch, Objective.CONSISTENCY)
+
+
+@pytest.fixture(scope="session")
+def consistency_metrics(params: Any, batch: ModelBatch) -> dict[str, np.ndarray]:
+    """Forward loss of the consistency objective (much cheaper to compile than a step)."""
+    cfg = dataclasses.replace(CFG, objective=Objective.CONSISTENCY)
+    loss = jax.jit(lambda p, b, k: model_loss(p, b, k, cfg), compiler_options=FAST_COMPILE)
+    _, metrics = loss(params, batch, jax.random.PRNGKey(7))
+    return {k: np.asarray(v) for k, v in metrics.items()}

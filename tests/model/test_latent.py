@@ -87,9 +87,10 @@ def test_straight_through_sample() -> None:
     assert set(np.round(groups.ravel(), 5)) <= {0.0, 1.0}
     # gradient is that of the probabilities
     w = jax.random.normal(jax.random.PRNGKey(3), (2, 12))
-    g_st = jax.grad(lambda l: jnp.sum(w * sample_straight_through(
-        jax.random.PRNGKey(2), unimix_logp(l, 0.01))))(logits)
-    g_p = jax.grad(lambda l: jnp.sum(w * jnp.exp(unimix_logp(l, 0.01)).reshape(2, 12)))(logits)
+    g_st = jax.jit(jax.grad(lambda l: jnp.sum(w * sample_straight_through(
+        jax.random.PRNGKey(2), unimix_logp(l, 0.01)))))(logits)
+    g_p = jax.jit(jax.grad(lambda l: jnp.sum(
+        w * jnp.exp(unimix_logp(l, 0.01)).reshape(2, 12))))(logits)
     np.testing.assert_allclose(g_st, g_p, rtol=1e-5, atol=1e-7)
     np.testing.assert_array_equal(mode_onehot(jnp.log(jnp.array([[[0.2, 0.8]]]))), [[0.0, 1.0]])
 

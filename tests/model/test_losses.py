@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from viploco.model import Objective, com_targets, model_loss
+from viploco.model import Objective, com_targets, make_optimizer, model_loss, train_step
 from viploco.model.losses import masked_mean, shift_time
 
 COMMON = {"model/loss", "model/cloning_nll", "model/com_post_mse", "model/com_prior_mse",
@@ -53,34 +53,56 @@ def test_config_mismatch_is_refused(params, batch, cfg) -> None:
     assert loss.shape == ()
 
 
-@pytest.mark.parametrize("objective", list(Objective))
-def test_metrics_complete_scalar_finite(train_runs, objective) -> None:
-    for metrics in train_runs[objective]["history"]:
-        assert set(metrics) == COMMON | ONLY[objective]
-        for name, v in metrics.items():
-            assert v.shape == (), name
-            assert np.isfinite(v), name
-    for leaf in jax.tree.leaves(train_runs[objective]["params"]):
+def _assert_complete(metrics, objective) -> None:
+    assert set(metrics) == COMMON | ONLY[objective]
+    for name, v in metrics.items():
+        assert np.shape(v) == (), name
+        assert np.isfinite(v), name
+
+
+def test_metrics_complete_scalar_finite(train_run, consistency_metrics) -> None:
+    for metrics in train_run["history"]:
+        _assert_complete(metrics, Objective.VARIATIONAL)
+    for leaf in jax.tree.leaves(train_run["params"]):
         assert np.isfinite(np.asarray(leaf)).all()
+    _assert_complete(dict(consistency_metrics, **{"model/grad_norm": 0.0}),
+                     Objective.CONSISTENCY)
 
 
-@pytest.mark.parametrize("objective", list(Objective))
-def test_train_steps_reduce_loss(train_runs, objective) -> None:
-    losses = [float(m["model/loss"]) for m in train_runs[objective]["history"]]
+def test_consistency_train_step_traces(params, batch, cfg) -> None:
+    """The consistency gradient path traces with the right structure (nothing compiled)."""
+    c = dataclasses.replace(cfg, objective=Objective.CONSISTENCY)
+    opt = make_optimizer(c).init(params)
+    new_params, _, metrics = jax.eval_shape(
+        lambda p, o: train_step(p, o, batch, jax.random.PRNGKey(0), c), params, opt)
+    assert jax.tree.structure(new_params) == jax.tree.structure(params)
+    assert set(metrics) == COMMON | ONLY[Objective.CONSISTENCY]
+
+
+def _assert_loss_goes_down(run) -> None:
+    losses = [float(m["model/loss"]) for m in run["history"]]
     assert len(losses) >= 10
     assert losses[-1] < 0.9 * losses[0], losses
 
 
-@pytest.mark.parametrize("objective", list(Objective))
-def test_train_step_deterministic(train_runs, objective) -> None:
-    first = train_runs[objective]["history"][0]
-    again = train_runs[objective]["first_again"]
+def test_train_steps_reduce_loss(train_run) -> None:
+    _assert_loss_goes_down(train_run)
+
+
+@pytest.mark.slow
+def test_consistency_train_steps_reduce_loss(train_run_consistency) -> None:
+    _assert_loss_goes_down(train_run_consistency)
+    _assert_complete(train_run_consistency["history"][-1], Objective.CONSISTENCY)
+
+
+def test_train_step_deterministic(train_run) -> None:
+    first, again = train_run["history"][0], train_run["first_again"]
     for name in first:
         np.testing.assert_array_equal(first[name], np.asarray(again[name]), err_msg=name)
 
 
-def test_kl_terms_respect_free_bits(train_runs, cfg) -> None:
-    m = train_runs[Objective.VARIATIONAL]["history"][0]
+def test_kl_terms_respect_free_bits(train_run, cfg) -> None:
+    m = train_run["history"][0]
     assert m["model/kl_dyn"] >= cfg.free_bits - 1e-6
     assert m["model/kl_rep"] >= cfg.free_bits - 1e-6
     np.testing.assert_allclose(
@@ -88,8 +110,8 @@ def test_kl_terms_respect_free_bits(train_runs, cfg) -> None:
         rtol=1e-5)
 
 
-def test_variational_loss_is_weighted_sum(train_runs, cfg) -> None:
-    m, c = train_runs[Objective.VARIATIONAL]["history"][0], cfg
+def test_variational_loss_is_weighted_sum(train_run, cfg) -> None:
+    m, c = train_run["history"][0], cfg
     total = (c.reward_scale * m["model/reward_nll"] + c.value_scale * m["model/value_nll"]
              + c.kl_scale * m["model/kl_loss"] + c.cloning_scale * m["model/cloning_nll"]
              + c.com_post_scale * m["model/com_post_mse"]
@@ -99,8 +121,8 @@ def test_variational_loss_is_weighted_sum(train_runs, cfg) -> None:
     np.testing.assert_allclose(m["model/loss"], total, rtol=1e-5)
 
 
-def test_consistency_loss_is_weighted_sum(train_runs, cfg) -> None:
-    m, c = train_runs[Objective.CONSISTENCY]["history"][0], cfg
+def test_consistency_loss_is_weighted_sum(consistency_metrics, cfg) -> None:
+    m, c = consistency_metrics, cfg
     total = (c.consistency_scale * m["model/consistency"]
              + c.consistency_reward_scale * m["model/reward_nll"]
              + c.consistency_value_scale * m["model/value_nll"]

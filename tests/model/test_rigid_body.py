@@ -19,10 +19,13 @@ def state(pos=(0.0, 0.0, 0.3), rpy=(0.0, 0.0, 0.0), vel=(0.0, 0.0, 0.0), omega=(
     return jnp.asarray(pos + rpy + vel + omega + q + qd, dtype=jnp.float32)
 
 
+_jit_step = jax.jit(rigid_body_step, static_argnames=("dt",))  # one compile for all tests
+
+
 def step(x, force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0), dqd=(0.0,) * NJ, mass=ONE,
          inertia=UNIT_I):
-    return rigid_body_step(x, jnp.asarray(force), jnp.asarray(torque), jnp.asarray(dqd),
-                           jnp.asarray(mass), jnp.asarray(inertia), DT)
+    f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
+    return _jit_step(x, f32(force), f32(torque), f32(dqd), f32(mass), f32(inertia), dt=DT)
 
 
 def test_zero_velocity_zero_force_keeps_position_and_free_falls() -> None:
@@ -91,7 +94,8 @@ def test_joints() -> None:
 
 def test_batched_under_vmap_and_jit() -> None:
     xs = jnp.stack([state(vel=(float(i), 0.0, 0.0)) for i in range(4)])
-    f = jax.jit(jax.vmap(lambda x: step(x, force=(0.0, 0.0, 9.81))))
+    f = jax.jit(jax.vmap(lambda x: rigid_body_step(
+        x, jnp.array([0.0, 0.0, 9.81]), jnp.zeros(3), jnp.zeros(NJ), ONE, UNIT_I, DT)))
     out = f(xs)
     assert out.shape == (4, 12 + 2 * NJ)
     np.testing.assert_allclose(out[:, 0], np.arange(4) * DT, rtol=1e-6)

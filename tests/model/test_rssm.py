@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from viploco.model import GRAVITY, ModelState, Objective, physical_params
+from viploco.model import GRAVITY, ModelState, physical_params
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +26,7 @@ def _assert_state(s: ModelState, lead: tuple[int, ...], cfg, dims) -> None:
 def test_shapes_of_every_output(out, cfg, dims, batch_size) -> None:
     B = batch_size
     F = cfg.deter + cfg.stoch_flat + dims.com
-    for name in ("post", "prior", "next", "post_aug", "post_ref", "initial"):
+    for name in ("post", "prior", "next", "post_aug", "initial"):
         _assert_state(out[name], (B,), cfg, dims)
     assert out["stats"].post_logp.shape == (B, cfg.stoch, cfg.classes)
     assert out["stats"].prior_logp.shape == (B, cfg.stoch, cfg.classes)
@@ -58,7 +58,7 @@ def test_posterior_xy_is_zero_and_imagination_starts_there(out) -> None:
     np.testing.assert_array_equal(out["post"].x[:, :2], 0.0)
     np.testing.assert_array_equal(out["X"][:, 0, :2], 0.0)
     # X[0] is the posterior of the observe step with the applied action (Alg. 1, k = 0)
-    for a, b in zip(jax.tree.leaves(out["post_aug"]), jax.tree.leaves(out["post_ref"])):
+    for a, b in zip(jax.tree.leaves(out["post_aug"]), jax.tree.leaves(out["post"])):
         np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(out["X"][:, 0], out["post_aug"].x, rtol=1e-6, atol=1e-6)
     # later x's come from the prior: xy move away from the anchor
@@ -82,6 +82,10 @@ def test_untrained_prior_is_kinematic_extrapolation(params, out, make_inputs, cf
     np.testing.assert_allclose(x[:, 12:12 + nj], prev[:, 12:12 + nj] + dt * prev[:, 12 + nj:],
                                rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(x[:, 12 + nj:], prev[:, 12 + nj:], rtol=1e-5, atol=1e-6)
+    # first imagined prior step of Alg. 1 extrapolates the posterior the same way
+    post, xs = np.asarray(out["post_aug"].x), np.asarray(out["X"])
+    np.testing.assert_allclose(xs[:, 1, 0:3], post[:, 0:3] + dt * post[:, 6:9], rtol=1e-5,
+                               atol=1e-6)
     assert GRAVITY[2] < 0
 
 
@@ -114,10 +118,10 @@ def test_determinism_per_key(params, forward, out, make_inputs) -> None:
     np.testing.assert_array_equal(out["post"].x, other["post"].x)
 
 
-def test_imagination_samples_depend_on_key(train_runs, forward, make_inputs) -> None:
+def test_imagination_samples_depend_on_key(train_run, forward, make_inputs) -> None:
     """After training, d^x depends on h (zero-initialised output layer at init), so the
     sampled latents and policy actions change the imagined x's."""
-    params = train_runs[Objective.VARIATIONAL]["params"]
+    params = train_run["params"]
     inp = make_inputs(jax.random.PRNGKey(1))
     a = forward(params, **inp, key=jax.random.PRNGKey(2))
     b = forward(params, **inp, key=jax.random.PRNGKey(3))

@@ -8,7 +8,8 @@ Examples::
 
 ``--preset`` picks the defaults (smoke | quick | paper); every other flag overrides one
 config field. The resolved config is saved as ``<out>/config.json``; checkpoints go to
-``<out>/checkpoints``, metrics to ``<out>/metrics.jsonl`` and ``<out>/tb`` (TensorBoard).
+``<out>/checkpoints``, metrics to ``<out>/metrics.jsonl`` and ``<out>/tb`` (TensorBoard), and
+the policy bundle for ``viploco-eval --checkpoint`` to ``<out>/policy``.
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ def parse_args(argv: list[str] | None) -> TrainArgs:
 def run(args: TrainArgs) -> Path:
     from viploco.robots.spec import RobotSpecError, known_robots
     from viploco.training.checkpoint import Checkpointer
+    from viploco.training.export import export_policy
     from viploco.training.guards import NonFiniteError, check_finite
     from viploco.training.logging import MetricsLogger, ProgressBar
     from viploco.training.rundir import prepare_run_dir
@@ -115,6 +117,7 @@ def run(args: TrainArgs) -> Path:
             if (it + 1) % cfg.train.checkpoint_every == 0 or last:
                 ckpt.save(it + 1, ts, {"robot": cfg.robot, "iteration": it + 1,
                                        "env_steps": metrics["perf/env_steps"]})
+                export_policy(trainer, ts, run_dir / "policy")
     ckpt.close()
     print(f"run folder: {run_dir}", flush=True)
     return run_dir

@@ -8,9 +8,9 @@ Choices:
   expert's behaviour out in the model.
 * Rewards and values are the heads' means; the expectation over the stochastic latent
   (paper footnote) comes from the planner's ``latent_samples`` step-key sequences.
-* The model's reward is the sum of the 5 policy-step rewards of one model step, and its value
-  head regresses the policy-step lambda-return, so the planner discounts per model step with
-  ``gamma = ppo_gamma ** model_decimation`` (:func:`model_step_gamma`).
+* The model's reward is the sum of the 5 policy-step rewards of one model step and its value
+  head regresses the policy-step lambda-return; the planner discounts per model step with
+  ``MPPIConfig.discount`` (paper: 0.99).
 """
 
 from __future__ import annotations
@@ -67,11 +67,6 @@ def internal_model_planner() -> PlannerModel:
     ``InternalModelParams`` (reusing one object avoids recompiling the planner)."""
     return PlannerModel(step=_step, reward=_reward, value=_value, com_state=_com,
                         policy=_policy, policy_mean=_policy_mean)
-
-
-def model_step_gamma(ppo_gamma: float, model_decimation: int) -> float:
-    """Per-model-step discount matching the value head's policy-step returns."""
-    return float(ppo_gamma) ** int(model_decimation)
 
 
 def robot_limits(spec: RobotSpec, index: RobotIndex,

@@ -97,8 +97,9 @@ def load_policy(path: Path | str, robot: str | None = None) -> tuple[PolicyBundl
         if restored is None:
             raise PolicyLoadError(f"{path} holds no checkpoint")
         bundle = _cast(restored[0], jnp.float32)
+    elif (path / "policy" / BUNDLE_MARKER).is_file():
+        return load_policy(path / "policy", robot)
     else:
-        raise PolicyLoadError(
-            f"{path} is a training run folder; export its policy first with "
-            f"`python -m viploco.training.export {path} OUT` (or pass a bundle)")
+        raise PolicyLoadError(f"{path} is not a policy bundle (no {BUNDLE_MARKER}); pass a "
+                              "bundle folder such as <run>/policy written by viploco-train")
     return bundle, trainer

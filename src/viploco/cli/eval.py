@@ -1,0 +1,178 @@
+"""``viploco-eval``: success rate and return per terrain x level, with or without the planner.
+
+Examples::
+
+    viploco-eval --robot go1 --planner mppi --preset smoke          # CPU, minutes, built-in policy
+    viploco-eval --robot go1 --checkpoint runs/go1/policy --planner none --preset paper --out ev/none
+    viploco-eval --robot go1 --planner mppi --terrain stairs_up --levels 0-9 --episodes 20 --video
+
+Writes ``DIR/results.json`` and ``DIR/results.csv`` (rows: robot, method, planner, terrain,
+level, episodes, success_rate, mean_return, ...), ``DIR/success_return.png`` (Fig. 4 style;
+pass several results files to ``python -m viploco.evaluation.plots`` to overlay methods),
+``DIR/com_prediction.png`` (Fig. 5 style, planner only) and, with ``--video``, an mp4 of one
+episode. Success = the base passes the tile's goal x (beyond its obstacles) before any failure
+termination within the episode (timeout before the goal = failure).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+from pathlib import Path
+
+import tyro
+
+from viploco.planning.mppi import MPPIConfig
+
+DEFAULT_POLICIES = {"go1": "go1_policy"}
+"""Policy bundles shipped in viploco/assets (the built-in default per robot)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalArgs:
+    """viploco-eval options."""
+
+    robot: str = "go1"
+    checkpoint: Path | None = None
+    """Policy bundle folder (written by viploco-train as <run>/policy); default: the built-in
+    policy of the robot, if one is shipped."""
+    planner: str = "none"
+    """'none' (expert actor alone) or 'mppi' (constrained MPPI on the internal model)."""
+    terrain: str = "all"
+    """'all' (the paper's six: slope, stairs_up, climb, gap, crawl, tilt) or one type name."""
+    levels: str | None = None
+    """Levels as '0-9' or '0,3,5'; default per preset (smoke: 0, paper: 0-9)."""
+    episodes: int | None = None
+    """Episodes per cell; default per preset (smoke: 2, paper: 20)."""
+    preset: str = "smoke"
+    """smoke: one terrain (slope unless --terrain), level 0, 2 short episodes, small MPPI;
+    paper: six terrains, levels 0-9, 20 episodes, the paper's MPPI settings."""
+    episode_s: float | None = None
+    """Episode length [s]; default per preset (smoke: 4, paper: 20)."""
+    mppi: MPPIConfig | None = None
+    """Planner settings; default per preset (smoke: M 32, N 2, M_pi 4, K 8; paper: defaults)."""
+    video: bool = False
+    """Also render one episode (env 0 of the first cell) to DIR/episode.mp4 (MuJoCo renderer;
+    MUJOCO_GL=egl on GPU machines, MUJOCO_GL=osmesa on CPU with libosmesa6 installed)."""
+    seed: int = 0
+    out: Path = Path("eval")
+
+
+def _levels(text: str) -> tuple[int, ...]:
+    text = text.strip()
+    try:
+        if "-" in text:
+            a, b = (int(x) for x in text.split("-"))
+            out = tuple(range(a, b + 1))
+        else:
+            out = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ValueError(f"--levels must look like '0-9' or '0,3,5', got {text!r}") from None
+    if not out or min(out) < 0 or max(out) > 9:
+        raise ValueError(f"--levels must be within 0..9, got {text!r}")
+    return out
+
+
+def default_checkpoint(robot: str) -> Path:
+    from importlib import resources
+
+    name = DEFAULT_POLICIES.get(robot)
+    if name is None:
+        raise ValueError(f"no built-in policy for robot {robot!r} (built-in: "
+                         f"{', '.join(DEFAULT_POLICIES)}); pass --checkpoint <bundle folder>")
+    path = Path(str(resources.files("viploco") / "assets" / name))
+    if not path.is_dir():
+        raise ValueError(f"the built-in {robot} policy is missing from this install ({path}); "
+                         "reinstall viploco or pass --checkpoint")
+    return path
+
+
+def run(args: EvalArgs) -> Path:
+    from viploco.env.factory import parse_terrain
+    from viploco.evaluation.evaluate import DEFAULT_TERRAINS, EvalConfig, evaluate, write_results
+    from viploco.evaluation.plots import plot_com_prediction, plot_success_return
+    from viploco.evaluation.policies import make_controller
+    from viploco.robots.spec import load_spec
+    from viploco.training.export import load_policy
+
+    load_spec(args.robot)  # unknown robot -> error listing the known ones
+    if args.planner not in ("none", "mppi"):
+        raise ValueError(f"unknown --planner {args.planner!r}; choose 'none' or 'mppi'")
+    if args.preset not in ("smoke", "paper"):
+        raise ValueError(f"unknown --preset {args.preset!r}; choose 'smoke' or 'paper'")
+    smoke = args.preset == "smoke"
+    if args.terrain == "all":
+        terrains = (parse_terrain("slope"),) if smoke else DEFAULT_TERRAINS
+    else:
+        t = parse_terrain(args.terrain)
+        if t is None:
+            terrains = DEFAULT_TERRAINS
+        else:
+            terrains = (t,)
+    levels = _levels(args.levels) if args.levels else ((0,) if smoke else tuple(range(10)))
+    episodes = args.episodes if args.episodes is not None else (2 if smoke else 20)
+    episode_s = args.episode_s if args.episode_s is not None else (4.0 if smoke else 20.0)
+    mppi = args.mppi if args.mppi is not None else (
+        MPPIConfig(num_samples=32, iterations=2, policy_samples=4, num_elites=8) if smoke
+        else MPPIConfig())
+    ckpt = args.checkpoint if args.checkpoint is not None else default_checkpoint(args.robot)
+    bundle, trainer = load_policy(ckpt, robot=args.robot)
+    env_cfg = dataclasses.replace(bundle.cfg.env, episode_length_s=episode_s)
+    cfg = EvalConfig(terrains=terrains, levels=levels, episodes=episodes, seed=args.seed,
+                     env=env_cfg)
+    est_bytes = episodes * mppi.latent_samples * (mppi.num_samples + mppi.policy_samples + 2) \
+        * mppi.horizon * (bundle.cfg.model.deter + bundle.cfg.model.stoch_flat) * 4 * 8
+    if args.planner == "mppi" and est_bytes > 60e9:
+        raise ValueError(f"planner settings need about {est_bytes / 1e9:.0f} GB for {episodes} "
+                         "parallel episodes; lower --episodes or --mppi.num-samples")
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+
+    def factory(env):
+        return make_controller(bundle, trainer, args.planner, mppi)
+
+    def on_row(row):
+        print(f"{row['terrain']:>12s} level {row['level']}: success {row['success_rate']:.2f} "
+              f"return {row['mean_return']:.2f} ({row['episodes']} episodes)", flush=True)
+
+    method = f"vip-loco ({bundle.cfg.model.objective.value})" if bundle.model_params is not None \
+        else "ppo (blind)"
+    rows = evaluate(args.robot, method, args.planner, factory, cfg, trace_dir=out / "traces",
+                    on_row=on_row)
+    meta = {"checkpoint": str(ckpt), "preset": args.preset, "mppi": dataclasses.asdict(mppi),
+            "episode_s": episode_s}
+    write_results(rows, out, meta)
+    plot_success_return([out / "results.json"], out / "success_return.png",
+                        title=f"{args.robot}: {method}, planner {args.planner}")
+    trace = out / "traces" / rows[0]["trace"] if rows and "trace" in rows[0] else None
+    if trace is not None and args.planner == "mppi":
+        plot_com_prediction(trace, out / "com_prediction.png")
+    if args.video and trace is not None:
+        from viploco.evaluation.evaluate import load_trace
+        from viploco.evaluation.video import render_episode
+
+        tr = load_trace(trace)
+        path = render_episode(trainer.env, tr.terrain, tr.qpos, out / "episode.mp4")
+        print(f"video: {path}")
+    print(f"results: {out / 'results.json'}", flush=True)
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    if "DISPLAY" not in os.environ:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+    args = tyro.cli(EvalArgs, args=argv, prog="viploco-eval",
+                    description=__doc__.split("\n\n")[0] if __doc__ else None)
+    from viploco.robots.spec import RobotSpecError
+    from viploco.training.checkpoint import CheckpointCorruptError, CheckpointMismatchError
+
+    try:
+        run(args)
+    except (RobotSpecError, ValueError, CheckpointMismatchError, CheckpointCorruptError) as e:
+        print(f"viploco-eval: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,109 @@
+"""Controllers for a trained policy bundle: the expert actor alone, or with the MPPI planner.
+
+Both run the internal model exactly as in training: one model step (Alg. 1) every
+``model_decimation`` policy steps on the fresh depth image, its feature sg(h, X) held in
+between, and a restart (``is_first``) for envs that were just reset.
+
+* ``planner = none``: the expert actor's mean action at every policy step (50 Hz).
+* ``planner = mppi``: at every model step, constrained MPPI (Alg. 2) from the posterior model
+  state; its first action is held for the ``model_decimation`` policy steps of that model
+  step (re-planning at 10 Hz, the rate the model state advances; see
+  ``viploco.planning.mppi``). ``info['predicted_com']`` carries the plan's predicted
+  kinodynamic states (H + 1, dx), for the Fig-5-style plot.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from viploco import model as im
+from viploco.evaluation.controller import PREDICTED_COM, Controller
+from viploco.planning.model_adapter import internal_model_planner, robot_limits
+from viploco.planning.mppi import MPPIConfig, init_plan_state, plan
+from viploco.training.export import PolicyBundle
+from viploco.training.networks import actor_dist
+
+
+@struct.dataclass
+class _State:
+    t: jax.Array
+    """() int32 policy steps since the start of the evaluation."""
+    y: im.ModelState
+    prev_action: jax.Array
+    is_first: jax.Array
+    feature: jax.Array
+    held_action: jax.Array
+    plan: Any
+    predicted: jax.Array
+
+
+def make_controller(bundle: PolicyBundle, trainer: Any, planner: str,
+                    mppi: MPPIConfig | None = None) -> Controller:
+    """Controller for ``bundle`` (``trainer`` supplies the env sizes and helpers)."""
+    if planner not in ("none", "mppi"):
+        raise ValueError(f"unknown planner {planner!r}; choose 'none' or 'mppi'")
+    if planner == "mppi" and bundle.model_params is None:
+        raise ValueError("this policy has no internal model (trained with --train.feature "
+                         "none): the planner needs one; use --planner none")
+    env = trainer.env
+    decim = env.cfg.model_decimation
+    mppi = mppi if mppi is not None else MPPIConfig()
+    limits = robot_limits(env.spec, env.index)
+    pm = internal_model_planner()
+    params, mparams, norm = bundle.ac_params, bundle.model_params, bundle.normalizer
+    na, dx = env.action_size, trainer.com_dim
+    H = mppi.horizon
+
+    def init(key: jax.Array, env_state: Any) -> _State:
+        B = env_state.done.shape[0]
+        y = (im.initial_state(mparams, B) if mparams is not None else
+             im.ModelState(h=jnp.zeros((B, 1)), z=jnp.zeros((B, 1)), x=jnp.zeros((B, 1))))
+        ps = jax.tree.map(lambda a: jnp.broadcast_to(a, (B,) + a.shape),
+                          init_plan_state(mppi, na))
+        return _State(t=jnp.zeros((), jnp.int32), y=y, prev_action=jnp.zeros((B, na)),
+                      is_first=jnp.ones((B,), bool),
+                      feature=trainer.initial_feature(mparams, B),
+                      held_action=jnp.zeros((B, na)), plan=ps,
+                      predicted=jnp.zeros((B, H + 1, dx)))
+
+    def model_tick(s: _State, env_state: Any, key: jax.Array) -> _State:
+        o = env_state.obs
+        first = s.is_first | env_state.done
+        if mparams is None:
+            return s.replace(is_first=jnp.zeros_like(first))
+        k_im, k_plan = jax.random.split(key)
+        X, y = im.imagine_augment(mparams, s.y, s.prev_action, o.proprio, o.depth, first, None,
+                                  k_im)
+        s = s.replace(y=y, is_first=jnp.zeros_like(first), feature=trainer.model_feature(y, X))
+        if planner == "mppi":
+            B = first.shape[0]
+            ps = jax.tree.map(lambda a, b: jnp.where(
+                jnp.reshape(first, (B,) + (1,) * (a.ndim - 1)), b, a), s.plan,
+                jax.tree.map(lambda a: jnp.broadcast_to(a, (B,) + a.shape),
+                             init_plan_state(mppi, na)))
+            act, ps, info = jax.vmap(plan, in_axes=(None, 0, 0, 0, None, None, None))(
+                mparams, ps, y, jax.random.split(k_plan, B), pm, limits, mppi)
+            s = s.replace(plan=ps, held_action=act, predicted=info["plan_x"])
+        return s
+
+    def act(s: _State, env_state: Any, key: jax.Array):
+        k_tick, _ = jax.random.split(key)
+        # an env reset between model steps restarts at the next model step
+        s = s.replace(is_first=s.is_first | env_state.done,
+                      feature=jnp.where(env_state.done[:, None],
+                                        trainer.initial_feature(mparams, env_state.done.shape[0]),
+                                        s.feature))
+        tick = (s.t % decim) == 0
+        s = jax.lax.cond(tick, lambda: model_tick(s, env_state, k_tick), lambda: s)
+        pobs = trainer.policy_obs(norm, env_state, s.feature)
+        expert = actor_dist(params, pobs).mean()
+        a = s.held_action if planner == "mppi" else expert
+        prev = jnp.where(tick, a, s.prev_action)
+        s = s.replace(t=s.t + 1, prev_action=prev)
+        return a, s, {PREDICTED_COM: s.predicted}
+
+    return Controller(init=init, act=act, name=f"vip-loco/{planner}", prediction_stride=decim)
