@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from viploco.model import Objective, com_targets, make_optimizer, model_loss, train_step
-from viploco.model.losses import masked_mean, shift_time
+from viploco.model.losses import masked_mean, rollout_mask, shift_time
 
 COMMON = {"model/loss", "model/cloning_nll", "model/com_post_mse", "model/com_prior_mse",
           "model/kl", "model/kl_dyn", "model/kl_rep", "model/reward_nll", "model/value_nll",
@@ -41,6 +41,15 @@ def test_shift_and_masked_mean() -> None:
     np.testing.assert_array_equal(shift_time(a, 2, -1.0), [2.0, 3.0, -1.0, -1.0])
     np.testing.assert_allclose(masked_mean(a, jnp.array([True, False, True, False])), 1.0)
     np.testing.assert_array_equal(masked_mean(a, jnp.zeros(4, bool)), 0.0)
+
+
+def test_rollout_mask_hand_values() -> None:
+    # T = 5, one env, reset at t = 3
+    is_first = jnp.array([[True], [False], [False], [True], [False]])
+    m = np.asarray(rollout_mask(is_first, 2))[..., 0].astype(int)
+    np.testing.assert_array_equal(m[0], [1, 1, 1, 1, 1])
+    np.testing.assert_array_equal(m[1], [1, 1, 0, 1, 0])  # t=2 -> 3 crosses the reset
+    np.testing.assert_array_equal(m[2], [1, 0, 0, 0, 0])  # t=1 -> 3, t=3 -> 5 (end)
 
 
 def test_config_mismatch_is_refused(params, batch, cfg) -> None:

@@ -107,6 +107,9 @@ def run(args: TrainArgs) -> Path:
                 raise
             sps = cfg.train.num_envs * cfg.ppo.steps_per_env / dt
             metrics = {k: float(np.asarray(v)) for k, v in metrics.items()}
+            stats = jax.devices()[0].memory_stats() or {}
+            if "peak_bytes_in_use" in stats:
+                metrics["perf/peak_device_mem_gb"] = stats["peak_bytes_in_use"] / 2**30
             metrics.update({"perf/env_steps_per_s": sps, "perf/iteration_s": dt,
                             "perf/env_steps": float(np.asarray(ts.env_steps)),
                             "perf/wall_s": time.perf_counter() - t_start})

@@ -63,6 +63,16 @@ def shift_time(a: Array, k: int, fill: float | bool = 0) -> Array:
     return jnp.concatenate([a[k:], pad], axis=0)
 
 
+def rollout_mask(is_first: Array, horizon: int) -> Array:
+    """(K + 1, T, B) bool: entry [k, t] is True iff steps t+1..t+k exist in the sequence
+    and none of them starts an episode (so an open-loop rollout of k steps from t is
+    comparable with the posterior at t + k). Entry [0] is all True."""
+    valid = [jnp.ones(is_first.shape, bool)]
+    for k in range(1, horizon + 1):
+        valid.append(valid[-1] & shift_time(~is_first.astype(bool), k, False))
+    return jnp.stack(valid)
+
+
 def _resolve(params: InternalModelParams, cfg: InternalModelConfig | None
              ) -> InternalModelConfig:
     if cfg is None:
@@ -105,17 +115,12 @@ def _consistency_terms(
         """(T, B, ...) -> (len(ks), T*B, ...) with entry [i] = a[t + ks[i]]."""
         return jnp.stack([flat(shift_time(a, k, fill)) for k in ks])
 
-    # valid[k, t, b]: steps t+1..t+k exist and none of them starts an episode.
-    valid = [jnp.ones((t_len, batch_size), bool)]
-    for k in range(1, horizon + 1):
-        valid.append(valid[-1] & shift_time(~is_first, k, False))
-    valid = jnp.stack(valid).reshape(horizon + 1, n).astype(jnp.float32)
+    valid = rollout_mask(is_first, horizon).reshape(horizon + 1, n).astype(jnp.float32)
 
-    def weighted_mean(terms: Array, mask: Array, first_power: int) -> Array:
-        """sum_k rho**(k + first_power) * masked_mean_k(terms[k]) / K, terms (K, N)."""
-        per_k = jnp.sum(terms * mask, -1) / jnp.maximum(jnp.sum(mask, -1), 1.0)
-        weights = rho ** jnp.arange(first_power, first_power + horizon, dtype=jnp.float32)
-        return jnp.sum(weights * per_k) / horizon
+    def weighted_mean(terms: Array, mask: Array) -> Array:
+        """sum_i rho**i * masked_mean(terms[i]) / K for terms, mask (K, N)."""
+        per_step = jnp.sum(terms * mask, -1) / jnp.maximum(jnp.sum(mask, -1), 1.0)
+        return jnp.sum(rho ** jnp.arange(horizon, dtype=jnp.float32) * per_step) / horizon
 
     # open-loop prior rollout from every posterior state
     start = jax.tree.map(flat, post)
@@ -131,7 +136,7 @@ def _consistency_terms(
     target = jax.lax.stop_gradient(jnp.exp(stats.post_logp))
     targets = stack_shifted(target, range(1, horizon + 1))  # (K, N, stoch, classes)
     sq = jnp.mean(jnp.sum((jnp.exp(logps) - targets) ** 2, axis=-1), axis=-1)  # (K, N)
-    consistency = weighted_mean(sq, valid[1:], 0)
+    consistency = weighted_mean(sq, valid[1:])
 
     # reward / value on rollout states k = 0..K-1
     states = jax.tree.map(lambda s0, r: jnp.concatenate([s0[None], r[:-1]], 0), start, rolled)
@@ -140,8 +145,7 @@ def _consistency_terms(
         stack_shifted(batch.reward, range(0, horizon)))
     v_nll = -value_from_feature(params, feat).log_prob(
         stack_shifted(batch.value_target, range(0, horizon)))
-    return (consistency, weighted_mean(r_nll, valid[:-1], 0),
-            weighted_mean(v_nll, valid[:-1], 0))
+    return consistency, weighted_mean(r_nll, valid[:-1]), weighted_mean(v_nll, valid[:-1])
 
 
 def model_loss(

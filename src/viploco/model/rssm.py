@@ -53,11 +53,7 @@ def init_params(key: Array, cfg: InternalModelConfig, dims: ModelDims) -> Intern
 
     @jax.jit  # one compilation instead of hundreds of eager op dispatches
     def init(k: Array) -> Any:
-        # The initialisers draw from the RBG generator seeded by ``key``: same values
-        # per key, about half the XLA compile time of threefry for ~100 initialisers.
-        seed = jax.random.bits(k, (4,), jnp.uint32)
-        rbg = jax.random.wrap_key_data(seed, impl="rbg")
-        return module.init(rbg, proprio, depth, action, method=InternalModel.init_all)
+        return module.init(k, proprio, depth, action, method=InternalModel.init_all)
 
     variables = init(key)
     return InternalModelParams(variables=variables["params"], cfg=cfg, dims=dims)

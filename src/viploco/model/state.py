@@ -68,7 +68,7 @@ class ModelBatch:
     depth: jax.Array
     """(T, B, H, W) depth image in [-0.5, 0.5]."""
     action: jax.Array
-    """(T, B, na) action applied during model step t (feeds the GRU at t+1 and the reward head at t)."""
+    """(T, B, na) action applied during model step t (GRU input at t+1, reward head at t)."""
     reward: jax.Array
     """(T, B) sum of the 5 policy-step rewards of the interval [t, t+1)."""
     value_target: jax.Array
