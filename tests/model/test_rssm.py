@@ -127,3 +127,15 @@ def test_imagination_samples_depend_on_key(train_run, forward, make_inputs) -> N
     b = forward(params, **inp, key=jax.random.PRNGKey(3))
     np.testing.assert_array_equal(a["X"][:, 0], a["post_aug"].x)
     assert not np.allclose(a["X"][:, 1:], b["X"][:, 1:])
+
+
+def test_init_params_deterministic_per_key(params, cfg, dims) -> None:
+    from viploco.model import init_params
+
+    same = init_params(jax.random.PRNGKey(0), cfg, dims)  # cached compile of the fixture's
+    other = init_params(jax.random.PRNGKey(1), cfg, dims)
+    for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(same)):
+        np.testing.assert_array_equal(a, b)
+    kernel = params.variables["post_out"]["kernel"]
+    assert not np.array_equal(kernel, other.variables["post_out"]["kernel"])
+    assert 0.05 < float(np.std(kernel)) < 1.0  # lecun-normal scale, not all zeros

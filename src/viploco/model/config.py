@@ -12,7 +12,9 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Annotated
+
+import tyro
 
 if TYPE_CHECKING:  # pragma: no cover
     from viploco.model.state import ModelBatch
@@ -98,7 +100,9 @@ class InternalModelConfig:
     public code integrates with 0.2 s, a bug)."""
 
     # --- objective ----------------------------------------------------------
-    objective: Objective = Objective.VARIATIONAL
+    objective: Annotated[Objective, tyro.conf.EnumChoicesFromValues,
+                         tyro.conf.arg(aliases=("--im-objective",))] = (
+        Objective.VARIATIONAL)
     """Variational (Eq. 2) or TD-MPC2-style consistency (ablation)."""
     consistency_scale: float = 20.0
     """TD-MPC2 consistency coefficient."""

@@ -13,6 +13,7 @@ convention of :mod:`viploco.model.state`.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import distrax
@@ -35,28 +36,29 @@ def _apply(params: InternalModelParams, method: Any, *args: Any) -> Any:
     return _module(params).apply({"params": params.variables}, *args, method=method)
 
 
+@functools.partial(jax.jit, static_argnums=(1, 2))  # one compile per (cfg, dims), cached
+def _init_variables(key: Array, cfg: InternalModelConfig, dims: ModelDims) -> Any:
+    # The ~100 initialisers draw from the RBG generator seeded by ``key``: half the XLA
+    # compile time of threefry on CPU (10 s -> 5 s). Deterministic per key on a given
+    # backend; values differ between CPU and GPU (XLA's RBG is per backend).
+    rbg = jax.random.wrap_key_data(jax.random.bits(key, (4,), jnp.uint32), impl="rbg")
+    return InternalModel(cfg, dims).init(
+        rbg, jnp.zeros((1, dims.proprio)), jnp.zeros((1,) + dims.depth_hw),
+        jnp.zeros((1, dims.action)), method=InternalModel.init_all)["params"]
+
+
 def init_params(key: Array, cfg: InternalModelConfig, dims: ModelDims) -> InternalModelParams:
     """Initialise all networks of the internal model.
 
     Args:
-      key: PRNG key.
+      key: PRNG key (raw or typed).
       cfg: model config.
       dims: data sizes (see ``ModelDims.from_batch``).
     Returns:
       Parameters carrying ``cfg`` and ``dims`` as static fields.
     """
     dims.cnn_stages(cfg)  # validates the image size early with a clear message
-    proprio = jnp.zeros((1, dims.proprio))
-    depth = jnp.zeros((1,) + dims.depth_hw)
-    action = jnp.zeros((1, dims.action))
-    module = InternalModel(cfg, dims)
-
-    @jax.jit  # one compilation instead of hundreds of eager op dispatches
-    def init(k: Array) -> Any:
-        return module.init(k, proprio, depth, action, method=InternalModel.init_all)
-
-    variables = init(key)
-    return InternalModelParams(variables=variables["params"], cfg=cfg, dims=dims)
+    return InternalModelParams(variables=_init_variables(key, cfg, dims), cfg=cfg, dims=dims)
 
 
 def initial_state(params: InternalModelParams, batch: int) -> ModelState:

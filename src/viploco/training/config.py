@@ -53,7 +53,8 @@ class TrainConfig:
     model_warmup_env_steps: int = 10_000
     """Internal-model updates start after this many env steps (method_numbers: 10k) and once
     the buffer holds a full sequence."""
-    feature: ModelFeature = ModelFeature.H_AND_IMAGINED
+    feature: Annotated[ModelFeature, tyro.conf.EnumChoicesFromValues] = (
+        ModelFeature.H_AND_IMAGINED)
     log_every: int = 1
     checkpoint_every: int = 50
     """Iterations between checkpoints (and one at the end)."""
@@ -92,7 +93,7 @@ def smoke_preset(robot: str = "go1") -> ExperimentConfig:
         env=EnvConfig(physics=PhysicsConfig()),
         model=dataclasses.replace(small_model_config(), objective=Objective.VARIATIONAL),
         networks=small_network_config(),
-        ppo=PPOConfig(steps_per_env=10, num_epochs=1, num_minibatches=2),
+        ppo=PPOConfig(steps_per_env=10, num_epochs=2, num_minibatches=2),
         train=TrainConfig(num_envs=8, iterations=2, model_updates=1, model_batch=4,
                           model_seq_len=4, model_buffer_len=4, model_warmup_env_steps=0,
                           checkpoint_every=1),

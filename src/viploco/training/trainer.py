@@ -31,6 +31,7 @@ from flax import struct
 from jax.sharding import NamedSharding, PartitionSpec
 
 from viploco import model as im
+from viploco.model.latent import symlog
 from viploco.env.core import LocomotionEnv
 from viploco.env.factory import build_env
 from viploco.env.state import EnvState
@@ -231,7 +232,9 @@ class Trainer:
         B = y.h.shape[0]
         if not self.use_model:
             return jnp.zeros((B, 1))
-        X = X.reshape(B, -1)
+        # symlog keeps the imagined states (velocities, positions) on a bounded scale for the
+        # actor/critic MLPs, also while the model is still poor early in training
+        X = symlog(X.reshape(B, -1))
         if self.cfg.train.feature is ModelFeature.H_ONLY:
             X = jnp.zeros_like(X)
         return jax.lax.stop_gradient(jnp.concatenate([y.h, X], axis=-1))
