@@ -16,10 +16,9 @@ def _train(*argv):
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    root = tmp_path_factory.mktemp("train")
-    full, part = root / "full", root / "part"
-    _train("--out", full, "--iterations", 3)
+def runs(smoke_run, tmp_path_factory):
+    full = smoke_run
+    part = tmp_path_factory.mktemp("train") / "part"
     _train("--out", part, "--iterations", 2)
     _train("--resume", part, "--iterations", 3)
     return full, part

@@ -1,0 +1,40 @@
+"""`viploco-eval --planner mppi --preset smoke` end to end on a smoke-trained policy bundle."""
+
+import json
+
+import pytest
+
+from viploco.cli.eval import main
+
+
+def test_eval_smoke_with_planner(smoke_run, tmp_path):
+    out = tmp_path / "ev"
+    main(["--robot", "go1", "--checkpoint", str(smoke_run / "policy"), "--planner", "mppi",
+          "--preset", "smoke", "--out", str(out)])
+    data = json.loads((out / "results.json").read_text())
+    rows = data["rows"]
+    assert len(rows) == 1
+    row = rows[0]
+    for k in ("robot", "method", "planner", "terrain", "level", "episodes", "success_rate",
+              "mean_return"):
+        assert k in row
+    assert row["planner"] == "mppi" and row["terrain"] == "slope" and row["episodes"] == 2
+    assert 0.0 <= row["success_rate"] <= 1.0
+    assert (out / "results.csv").stat().st_size > 0
+    assert (out / "success_return.png").stat().st_size > 0
+    assert (out / "com_prediction.png").stat().st_size > 0
+
+
+def test_eval_errors(smoke_run, tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--robot", "go1", "--checkpoint", str(tmp_path / "missing"), "--out",
+              str(tmp_path / "o")])
+    assert e.value.code == 2 and "does not exist" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["--robot", "cassie", "--checkpoint", str(smoke_run / "policy"), "--out",
+              str(tmp_path / "o2")])
+    assert e.value.code == 2 and "go1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["--robot", "go1", "--checkpoint", str(smoke_run / "policy"), "--planner", "mppi",
+              "--episodes", "4096", "--mppi.num-samples", "100000", "--out", str(tmp_path / "o3")])
+    assert e.value.code == 2 and "GB" in capsys.readouterr().err
