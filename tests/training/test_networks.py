@@ -13,7 +13,6 @@ import pytest
 from viploco.training.networks import (
     NetworkConfig,
     ObsDims,
-    PolicyObs,
     actor_dist,
     actor_mean_log_std,
     critic_value,
@@ -23,28 +22,12 @@ from viploco.training.networks import (
     small_network_config,
 )
 
-DIMS = ObsDims(proprio=10, privileged=7, action=3, model_feature=20)
+from policy_obs_helpers import DIMS, init_jit, make_obs  # noqa: E402
 B = 4
 
 
-# One compiled initialiser per (config, dims), shared by all tests (compiles dominate on CPU).
-init_jit = jax.jit(init_actor_critic, static_argnums=(1, 2))
 
 
-def make_obs(seed: int, dims: ObsDims = DIMS, batch: int = B) -> PolicyObs:
-    """Random inputs from numpy (no per-shape XLA compilation)."""
-    rng = np.random.default_rng(seed)
-
-    def normal(*shape: int) -> jax.Array:
-        return jnp.asarray(rng.normal(size=shape), dtype=jnp.float32)
-
-    return PolicyObs(
-        history=normal(batch, dims.history_len, dims.proprio),
-        command=normal(batch, 3),
-        model_feature=normal(batch, dims.model_feature),
-        privileged=normal(batch, dims.privileged),
-        scan=normal(batch, dims.scan),
-    )
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +37,7 @@ def params():
 
 @pytest.fixture(scope="module")
 def obs():
-    return make_obs(1)
+    return make_obs(1, B)
 
 
 @jax.jit
@@ -155,7 +138,7 @@ def test_blind_config_ignores_model_feature():
     p = init_jit(jax.random.PRNGKey(0), cfg, dims)
     assert p.actor_model_feature is None and p.critic_model_feature is None
     np.testing.assert_allclose(np.asarray(p.actor["params"]["log_std"]), math.log(0.5), rtol=1e-6)
-    o = make_obs(1, dims)
+    o = make_obs(1, B, dims)
     assert o.model_feature.shape == (B, 0)
     out = forward(p, o, jnp.zeros((B, 3)))
     assert out["mean"].shape == (B, 3) and out["value"].shape == (B,)

@@ -11,12 +11,10 @@ import numpy as np
 import pytest
 
 from viploco.training.networks import (
-    ObsDims,
     PolicyObs,
     actor_dist,
     critic_value,
     estimated_velocity,
-    init_actor_critic,
     small_network_config,
 )
 from viploco.training.ppo import (
@@ -30,23 +28,9 @@ from viploco.training.ppo import (
     ppo_update,
 )
 
-DIMS = ObsDims(proprio=10, privileged=7, action=3, model_feature=20)
-init_jit = jax.jit(init_actor_critic, static_argnums=(1, 2))
+from policy_obs_helpers import DIMS, init_jit, make_obs  # noqa: E402
 
 
-def make_obs(seed: int, batch: int, dims: ObsDims = DIMS) -> PolicyObs:
-    rng = np.random.default_rng(seed)
-
-    def normal(*shape: int) -> jax.Array:
-        return jnp.asarray(rng.normal(size=shape), dtype=jnp.float32)
-
-    return PolicyObs(
-        history=normal(batch, dims.history_len, dims.proprio),
-        command=normal(batch, 3),
-        model_feature=normal(batch, dims.model_feature),
-        privileged=normal(batch, dims.privileged),
-        scan=normal(batch, dims.scan),
-    )
 
 
 @pytest.fixture(scope="module")

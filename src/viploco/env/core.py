@@ -24,7 +24,7 @@ from viploco.env.config import EnvConfig
 from viploco.env.randomization import apply_domain, sample_domain
 from viploco.env.rewards import RewardContext, check_scales, compute_reward
 from viploco.env.state import EnvInfo, EnvState, Observation
-from viploco.robots.model import RobotIndex, build_mj_model
+from viploco.robots.model import build_mj_model
 from viploco.robots.spec import RobotSpec, load_spec
 from viploco.env.terrain_hooks import FlatTerrainHooks, TerrainHooks
 
