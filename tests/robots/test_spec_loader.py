@@ -131,4 +131,8 @@ def test_cassie_terrain_table_is_the_biped_mix() -> None:
     assert t["rough_flat"] is False and t["tilt_slot_base"] == 0.42
     assert sum(t["proportions"].values()) == pytest.approx(1.0)
     assert t["proportions"]["DISCRETE"] == 0.10 and t["proportions"]["GAP"] == 0.20
-    assert load_spec("go1").terrain == {} and load_spec("trona1w").terrain == {}
+    assert load_spec("go1").terrain == {}
+    # TronA1-W: the bipeds' tile geometry (VterB), the Go1/TRON1 curriculum mix (default)
+    tr = load_spec("trona1w").terrain
+    assert tr["tilt_slot_base"] == 0.42 and tr["crawl_bottom_base"] == 0.75
+    assert "proportions" not in tr

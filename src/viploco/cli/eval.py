@@ -50,8 +50,9 @@ class EvalArgs:
     paper: six terrains, levels 0-9, 20 episodes, the paper's MPPI settings."""
     episode_s: float | None = None
     """Episode length [s]; default per preset (smoke: 4, paper: 20)."""
-    mppi: MPPIConfig | None = None
-    """Planner settings; default per preset (smoke: M 32, N 2, M_pi 4, K 8; paper: defaults)."""
+    mppi: MPPIConfig = MPPIConfig()
+    """Planner settings. Left at these defaults, the smoke preset swaps in a small planner
+    (M 32, N 2, M_pi 4, K 8); any change here is used as given."""
     video: bool = False
     """Also render one episode (env 0 of the first cell) to DIR/episode.mp4 (MuJoCo renderer;
     MUJOCO_GL=egl on GPU machines, MUJOCO_GL=osmesa on CPU with libosmesa6 installed)."""
@@ -113,9 +114,9 @@ def run(args: EvalArgs) -> Path:
     levels = _levels(args.levels) if args.levels else ((0,) if smoke else tuple(range(10)))
     episodes = args.episodes if args.episodes is not None else (2 if smoke else 20)
     episode_s = args.episode_s if args.episode_s is not None else (4.0 if smoke else 20.0)
-    mppi = args.mppi if args.mppi is not None else (
-        MPPIConfig(num_samples=32, iterations=2, policy_samples=4, num_elites=8) if smoke
-        else MPPIConfig())
+    mppi = args.mppi
+    if smoke and mppi == MPPIConfig():
+        mppi = MPPIConfig(num_samples=32, iterations=2, policy_samples=4, num_elites=8)
     ckpt = args.checkpoint if args.checkpoint is not None else default_checkpoint(args.robot)
     bundle, trainer = load_policy(ckpt, robot=args.robot)
     env_cfg = dataclasses.replace(bundle.cfg.env, episode_length_s=episode_s)
