@@ -53,7 +53,11 @@ def bare_physics_rollout(env: LocomotionEnv, steps: int):
 
 
 def bench_env(env: LocomotionEnv, envs: int, steps: int, repeats: int, terrain: str,
-              action_scale: float = 0.5, seed: int = 0, bare: bool = True) -> dict[str, Any]:
+              action_scale: float = 0.5, seed: int = 0, bare: bool = True,
+              bare_env: LocomotionEnv | None = None) -> dict[str, Any]:
+    """Time the full env and (``bare``) a bare mjx.step loop of ``bare_env`` (default: the
+    same env's model; for tile terrains the CLI passes the robot's flat-floor env, so the
+    ratio is terrain env over bare flat physics, as the terrain issue asks)."""
     reset = jax.jit(jax.vmap(env.reset))
     state = reset(jax.random.split(jax.random.PRNGKey(seed), envs))
     full = full_env_rollout(env, steps, action_scale)
@@ -67,8 +71,11 @@ def bench_env(env: LocomotionEnv, envs: int, steps: int, repeats: int, terrain: 
     full_sps = envs * steps / t_full
     bare_sps, compile_bare = float("nan"), float("nan")
     if bare:
-        bare_fn = bare_physics_rollout(env, steps)
-        dholder = {"d": state.data}
+        benv = bare_env if bare_env is not None else env
+        bare_fn = bare_physics_rollout(benv, steps)
+        b_state = state if benv is env else jax.jit(jax.vmap(benv.reset))(
+            jax.random.split(jax.random.PRNGKey(seed), envs))
+        dholder = {"d": b_state.data}
 
         def run_bare():
             dholder["d"] = bare_fn(dholder["d"])
@@ -81,6 +88,7 @@ def bench_env(env: LocomotionEnv, envs: int, steps: int, repeats: int, terrain: 
         "control_steps_per_s": full_sps, "physics_control_steps_per_s": bare_sps,
         "ratio": full_sps / bare_sps, "steps_per_call": steps,
         "terrain_slots": env.terrain.physics_slots,
+        "bare_terrain": "flat" if bare_env is not None else terrain,
         "collide_penalty_bodies": env.physics.collide_penalty_bodies,
         "solver_iterations": env.physics.solver_iterations,
         "compile_s_full": compile_full, "compile_s_bare": compile_bare,

@@ -31,7 +31,8 @@ def _counts(text: str) -> list[int]:
 
 @dataclasses.dataclass(frozen=True)
 class EnvBench:
-    """Control steps/s of the full env step and of a bare mjx.step loop of the same model."""
+    """Control steps/s of the full env step and of a bare mjx.step loop of the same robot
+    (the same model on 'flat'; the flat-floor model for tile terrains), and their ratio."""
 
     robot: str = "go1"
     """Robot name (robots/<name>)."""
@@ -58,9 +59,11 @@ def run_env(args: EnvBench) -> list[dict]:
     from viploco.env.factory import build_env
 
     env = build_env(args.robot, args.terrain, physics=args.physics, tile=args.tiles)
+    flat = None if args.terrain == "flat" else build_env(args.robot, "flat", physics=args.physics)
     rows = []
     for n in _counts(args.envs):
-        rows.append(bench_env(env, n, args.steps, args.repeats, args.terrain, bare=args.bare))
+        rows.append(bench_env(env, n, args.steps, args.repeats, args.terrain, bare=args.bare,
+                              bare_env=flat))
         print_table(rows[-1:], ["device", "robot", "envs", "terrain", "control_steps_per_s",
                                 "physics_control_steps_per_s", "ratio"])
     write_json(rows, args.out, {**run_metadata(), "command": "viploco-bench env",

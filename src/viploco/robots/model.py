@@ -41,8 +41,10 @@ class PhysicsConfig:
     """Whether penalty-body geoms (thighs/calves, shins/tarsi, knees/hips) touch the terrain."""
     collide_termination_bodies: bool = True
     """Whether termination-body geoms (trunk/pelvis/base) touch the terrain."""
-    max_contact_points: int = -1
-    """Cap on contacts passed to the solver (MJX numeric ``max_contact_points``); -1 = no cap."""
+    max_contact_points: int = 32
+    """Cap on contacts passed to the solver (MJX numeric ``max_contact_points``: the nearest
+    ones are kept); -1 = no cap. Flat ground has fewer candidates (no effect); on tiles it
+    halved the step cost on CPU (experiments/bench/NOTES.md)."""
 
     def __post_init__(self) -> None:
         if self.timestep <= 0 or self.decimation < 1:
