@@ -4,8 +4,6 @@
 # are kept). Everything lands in $OUT (max 8 files).
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
-B="python3 -m viploco.cli.bench"
-run() { echo "=== $(date +%T) $*"; timeout "$1" "${@:2}" 2>&1 | grep -v -i "import warp\|mujoco_warp"; }
 run 90 $B env --robot go1 --envs 4096 --terrain flat --steps 40 --repeats 2 --out $OUT/env_go1_flat.json
 run 45 $B depth --envs 4096 --cull-boxes 0,8 --repeats 10 --out $OUT/depth.json
 run 90 $B env --robot go1 --envs 4096 --terrain mixed --steps 40 --repeats 2 --out $OUT/env_go1_mixed.json

@@ -6,3 +6,6 @@ export PYTHONUNBUFFERED=1
 export XLA_PYTHON_CLIENT_PREALLOCATE=false
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 python3 -c "import jax, mujoco; from mujoco import mjx; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__)" 2>&1 | grep -v -i "warp"
+B="python3 -m viploco.cli.bench"
+# run SECONDS CMD...: one step with a time limit, MuJoCo's warp import noise filtered
+run() { echo "=== $(date +%T) ${*:2}"; timeout "$1" "${@:2}" 2>&1 | grep -v -i "import warp\|mujoco_warp"; }
