@@ -300,7 +300,10 @@ class Trainer:
         trs = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), trs)
 
         # --- PPO
-        last_feat = feat0 if not self.use_model else self._held_feature(trs, feat0)
+        # Bootstrap value with the feature the actor held last (the rollout ends on a group
+        # boundary, so the next step is a model step; the held feature is the standard
+        # approximation of the one it would compute there).
+        last_feat = trs["obs"].model_feature[-1]
         last_v = critic_value(ts.ac_params, self.policy_obs(ts.normalizer, env_state, last_feat))
         adv, returns = compute_gae(trs["reward"], trs["value"], trs["done"], last_v,
                                    cfg.ppo.gamma, cfg.ppo.gae_lambda, trs["trunc"])
@@ -352,12 +355,6 @@ class Trainer:
         return {"model/feature_change_within_group": jnp.mean(within),
                 "model/feature_change_at_model_step": jnp.mean(across) if f.shape[0] > 1
                 else jnp.zeros(())}
-
-    def _held_feature(self, trs: dict[str, Any], feat0: Array) -> Array:
-        # The feature the actor would use at the next step: the last one of the rollout (the
-        # rollout ends on a group boundary, so the next step is a model step; using the held
-        # feature for the bootstrap value is the standard approximation).
-        return trs["obs"].model_feature[-1]
 
     def _append(self, buf: ModelBuffer, ms: dict[str, Array]) -> ModelBuffer:
         L = self.cfg.train.model_buffer_len
