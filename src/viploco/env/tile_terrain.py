@@ -77,6 +77,9 @@ class TileTerrainHooks:
         self._logits = jnp.log(jnp.maximum(probs, 1e-12))
 
     def initial(self, key: jax.Array) -> Terrain:
+        """First tile: the fixed type, or a type drawn from the curriculum proportions (the
+        public code assigns columns by env index; a draw per env has the same mix in
+        expectation and needs no env index). The type is kept for the env's lifetime."""
         k_type, k_tile = jax.random.split(key)
         if self.cfg.fixed_type is not None:
             ttype = jnp.asarray(int(self.cfg.fixed_type), jnp.int32)
