@@ -207,12 +207,15 @@ class LocomotionEnv:
         heading = jnp.arctan2(rot[1, 0], rot[0, 0])
         gravity = rot.T @ jnp.array([0.0, 0.0, -1.0])
         q, qd = qpos[c.qpos_joint], qvel[c.qvel_joint]
-        foot_f = ph.forces_on(data, c.foot_geoms, c.foot_owner, self.num_feet, c.terrain_geoms)
-        pen_f = jnp.linalg.norm(
-            ph.forces_on(data, c.penalty_geoms, c.penalty_owner, self.num_penalty, c.terrain_geoms)
-            if self.num_penalty and len(self.index.penalty_geoms) else jnp.zeros((self.num_penalty, 3)),
-            axis=-1)
-        term_f = (jnp.linalg.norm(ph.forces_on(data, c.term_geoms, c.term_owner, 1, c.terrain_geoms))
+        forces = ph.contact_forces_world(data)  # decoded once, shared by the three queries
+        foot_f = ph.forces_on(data, forces, c.foot_geoms, c.foot_owner, self.num_feet,
+                              c.terrain_geoms)
+        pen_f = (jnp.linalg.norm(ph.forces_on(data, forces, c.penalty_geoms, c.penalty_owner,
+                                              self.num_penalty, c.terrain_geoms), axis=-1)
+                 if self.num_penalty and len(self.index.penalty_geoms)
+                 else jnp.zeros(self.num_penalty))
+        term_f = (jnp.linalg.norm(ph.forces_on(data, forces, c.term_geoms, c.term_owner, 1,
+                                               c.terrain_geoms))
                   if len(self.index.termination_geoms) else jnp.zeros(()))
         contact = jnp.linalg.norm(foot_f, axis=-1) > cfg.rewards.contact_threshold
         contact_filt = contact | info.last_contact
@@ -277,6 +280,9 @@ class LocomotionEnv:
         })
 
         # --- auto-reset: a finished episode continues as a fresh one (curriculum updated).
+        # Under vmap a branch would run both sides anyway, so the reset candidate (new tile,
+        # DR, spawn, command: array ops only, no forward pass) is built every step and
+        # selected per env with `where`.
         commanded = jnp.abs(info.command[0]) * cfg.episode_length_s
         next_terrain = self.terrain.next_episode(info.terrain, walked, commanded, k_reset)
         r_info, r_data = self._reset_episode(k_reset, next_terrain)

@@ -51,15 +51,16 @@ def contact_forces_world(d: mjx.Data) -> jax.Array:
     return world * (addr >= 0)[:, None]
 
 
-def forces_on(d: mjx.Data, geoms: jax.Array, owner: jax.Array, num_owners: int,
-              others: jax.Array) -> jax.Array:
+def forces_on(d: mjx.Data, forces: jax.Array, geoms: jax.Array, owner: jax.Array,
+              num_owners: int, others: jax.Array) -> jax.Array:
     """(num_owners, 3) summed world-frame contact force between ``geoms`` and ``others``.
 
-    ``geoms`` (n,) geom ids, ``owner`` (n,) which output row each geom belongs to,
-    ``others`` (m,) geom ids of the counterpart (the terrain).
+    ``forces`` (ncon, 3) from :func:`contact_forces_world` (computed once per step and shared
+    by every query), ``geoms`` (n,) geom ids, ``owner`` (n,) which output row each geom
+    belongs to, ``others`` (m,) geom ids of the counterpart (the terrain).
     """
     c = d._impl.contact
-    f = contact_forces_world(d)  # (ncon, 3)
+    f = forces
     g1, g2 = c.geom1, c.geom2
     is_other1 = jnp.any(g1[:, None] == others[None, :], axis=1)
     is_other2 = jnp.any(g2[:, None] == others[None, :], axis=1)
