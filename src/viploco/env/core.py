@@ -26,6 +26,7 @@ from viploco.env.rewards import RewardContext, check_scales, compute_reward
 from viploco.env.state import EnvInfo, EnvState, Observation
 from viploco.robots.model import build_mj_model
 from viploco.robots.spec import RobotSpec, load_spec
+from viploco.sensing.camera import quat_to_rot
 from viploco.env.terrain_hooks import FlatTerrainHooks, TerrainHooks
 
 
@@ -201,7 +202,7 @@ class LocomotionEnv:
 
         # --- kinematics and contacts
         qpos, qvel = data.qpos, data.qvel
-        rot = ph.quat_to_mat(qpos[3:7])
+        rot = quat_to_rot(qpos[3:7])
         lin_vel = rot.T @ qvel[0:3]
         ang_vel = qvel[3:6]
         heading = jnp.arctan2(rot[1, 0], rot[0, 0])
@@ -307,7 +308,7 @@ class LocomotionEnv:
         contact = jnp.zeros(nf, bool) if contact is None else contact
         penalty_force = jnp.zeros(self.num_penalty) if penalty_force is None else penalty_force
         qpos, qvel = data.qpos, data.qvel
-        rot = ph.quat_to_mat(qpos[3:7])
+        rot = quat_to_rot(qpos[3:7])
         q, qd = qpos[c.qpos_joint], qvel[c.qvel_joint]
         proprio = obs_lib.proprio(
             ang_vel=qvel[3:6], gravity=rot.T @ jnp.array([0.0, 0.0, -1.0]), command=info.command,

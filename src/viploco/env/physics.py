@@ -1,20 +1,13 @@
-"""Small pure helpers that read MJX data: frames, contact forces, torques."""
+"""Small pure helpers that read MJX data: Euler angles, angle wrapping, contact forces.
+
+Rotation matrices come from :func:`viploco.sensing.camera.quat_to_rot` (one implementation).
+"""
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
 from mujoco import mjx
-
-
-def quat_to_mat(q: jax.Array) -> jax.Array:
-    """(4,) unit quaternion (w, x, y, z) -> (3, 3) rotation matrix (body -> world)."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    return jnp.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 def quat_to_rpy(q: jax.Array) -> jax.Array:
@@ -24,11 +17,6 @@ def quat_to_rpy(q: jax.Array) -> jax.Array:
     pitch = jnp.arcsin(jnp.clip(2 * (w * y - z * x), -1.0, 1.0))
     yaw = jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return jnp.stack([roll, pitch, yaw])
-
-
-def yaw_quat(yaw: jax.Array) -> jax.Array:
-    """Quaternion (w, x, y, z) of a rotation by ``yaw`` about world z."""
-    return jnp.stack([jnp.cos(yaw / 2), jnp.zeros_like(yaw), jnp.zeros_like(yaw), jnp.sin(yaw / 2)])
 
 
 def wrap_angle(a: jax.Array) -> jax.Array:

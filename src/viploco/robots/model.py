@@ -16,12 +16,11 @@ import mujoco
 import numpy as np
 
 from viploco.robots.spec import RobotSpec, RobotSpecError
+from viploco.terrain.tiles import PARKED_Z
 
 # Collision groups (bit masks) shared with the robot MJCFs (robots/*/README.md).
 FOOT_BIT, PENALTY_BIT, TERMINATION_BIT = 1, 2, 4
 TERRAIN_CONTYPE = FOOT_BIT | PENALTY_BIT | TERMINATION_BIT
-PARKED_Z = -100.0
-"""Height [m] at which unused terrain box slots are parked."""
 
 
 @dataclasses.dataclass(frozen=True)

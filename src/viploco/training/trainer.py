@@ -35,6 +35,8 @@ from viploco.model.latent import symlog
 from viploco.env.core import LocomotionEnv
 from viploco.env.factory import build_env
 from viploco.env.state import EnvState
+from viploco.terrain.curriculum import mean_level_per_type
+from viploco.terrain.types import TerrainType
 from viploco.training import normalization as rs
 from viploco.training.config import ExperimentConfig, ModelFeature
 from viploco.training.distributed import ENV_AXIS, make_mesh, replicated
@@ -425,14 +427,8 @@ class Trainer:
         terrain = env_state.info.terrain
         if not hasattr(terrain, "terrain_type"):
             return {}
-        from viploco.terrain.types import TerrainType
-
-        out = {}
-        levels = terrain.level.astype(jnp.float32)
-        out["terrain/mean_level"] = jnp.mean(levels)
+        per_type = mean_level_per_type(terrain.terrain_type, terrain.level)
+        out = {"terrain/mean_level": jnp.mean(terrain.level.astype(jnp.float32))}
         for t in TerrainType:
-            mask = (terrain.terrain_type == t).astype(jnp.float32)
-            n = jnp.sum(mask)
-            out[f"terrain/level_{t.name.lower()}"] = jnp.where(
-                n > 0, jnp.sum(mask * levels) / jnp.maximum(n, 1.0), jnp.nan)
+            out[f"terrain/level_{t.name.lower()}"] = per_type[int(t)]
         return out
