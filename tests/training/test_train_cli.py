@@ -122,3 +122,18 @@ def test_nan_stops_run_and_keeps_last_checkpoint(tmp_path, monkeypatch, capsys):
     assert "ppo/value_loss" in err
     steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
     assert steps == [1], steps  # the checkpoint after the last good iteration
+
+
+def test_time_limit_stops_cleanly_with_checkpoint_and_policy(tmp_path):
+    """--time-limit-s: the iteration in flight finishes, then checkpoint + bundle, then stop."""
+    from viploco.training.export import BUNDLE_MARKER
+
+    run = tmp_path / "limited"
+    _train("--out", run, "--iterations", 50, "--train.checkpoint-every", 100,
+           "--time-limit-s", 0.001, "--no-tensorboard")
+    rows = read_jsonl(run / "metrics.jsonl")
+    assert [r["step"] for r in rows] == [0]
+    marker = json.loads((run / "policy" / BUNDLE_MARKER).read_text())
+    assert marker["iteration"] == 1 and marker["robot"] == "go1"
+    with pytest.raises(SystemExit):
+        _train("--out", tmp_path / "bad", "--time-limit-s", 0)

@@ -41,6 +41,10 @@ class TrainArgs:
     """Continue the run in this folder from its latest checkpoint (same config required;
     --iterations may be raised)."""
     tensorboard: bool = True
+    time_limit_s: float | None = None
+    """Stop cleanly once this many seconds have passed since the start (compilation
+    included): the iteration in flight finishes, then a checkpoint and the policy bundle are
+    written. For fixed-length jobs (e.g. a 10-minute GPU lease); chain with --resume."""
 
 
 ALLOWED_TO_DIFFER = ("train.iterations", "train.checkpoint_every", "train.log_every")
@@ -70,7 +74,10 @@ def run(args: TrainArgs) -> Path:
     from viploco.training.rundir import prepare_run_dir
     from viploco.training.trainer import Trainer
 
+    t_launch = time.perf_counter()
     cfg = args.experiment
+    if args.time_limit_s is not None and args.time_limit_s <= 0:
+        raise ValueError(f"--time-limit-s must be > 0, got {args.time_limit_s}")
     if cfg.robot not in known_robots():
         raise RobotSpecError(f"unknown robot {cfg.robot!r}; known robots: "
                              f"{', '.join(known_robots())}")
@@ -116,11 +123,17 @@ def run(args: TrainArgs) -> Path:
             logger.log(it, metrics)
             bar.update(it, sps, metrics.get("episode/return", float("nan")),
                        metrics.get("terrain/mean_level", float("nan")))
-            last = it + 1 == total
+            out_of_time = (args.time_limit_s is not None
+                           and time.perf_counter() - t_launch >= args.time_limit_s)
+            last = it + 1 == total or out_of_time
             if (it + 1) % cfg.train.checkpoint_every == 0 or last:
                 ckpt.save(it + 1, ts, {"robot": cfg.robot, "iteration": it + 1,
                                        "env_steps": metrics["perf/env_steps"]})
                 export_policy(trainer, ts, run_dir / "policy")
+            if out_of_time:
+                bar.write(f"time limit of {args.time_limit_s:.0f} s reached after iteration "
+                          f"{it + 1}; checkpoint and policy saved (continue with --resume)")
+                break
     ckpt.close()
     print(f"run folder: {run_dir}", flush=True)
     return run_dir

@@ -2,9 +2,16 @@
 
 A bundle is a folder with ``config.json`` (the experiment config) and an orbax checkpoint of
 :class:`PolicyBundle` (actor-critic and internal-model parameters and the observation
-normaliser), stored in float16 to stay small (the shipped Go1 default is well under 20 MB).
-``load_policy`` accepts a bundle folder or a training run folder (it then reads the run's
-latest checkpoint).
+normaliser). ``load_policy`` accepts a bundle folder or a training run folder (it then reads
+the run's ``policy`` bundle).
+
+Size. The full-size internal model has 15.6 M parameters. A bundle leaves out the two
+decoders (4.5 M parameters; only the reconstruction loss of training uses them) and stores
+every weight matrix of at least :data:`INT8_MIN_SIZE` entries as int8 with one float16 scale
+per output column (symmetric, scale = max|w| / 127 over the column); all other floating
+leaves are float16 and the observation normaliser stays float32. A full-size Go1 bundle is
+then about 12 MB (float16 would be 23 MB). Weights are expanded to float32 on load, so
+evaluation of a bundle measures exactly the shipped weights.
 """
 
 from __future__ import annotations
@@ -23,6 +30,12 @@ from viploco.training.config import ExperimentConfig, config_from_dict, config_t
 from viploco.training.networks import ActorCriticParams
 
 BUNDLE_MARKER = "policy_bundle.json"
+BUNDLE_FORMAT = "viploco-policy/2"
+"""``format`` in the marker file; bundles of another format are refused with a message."""
+EXPORT_DROPPED = ("depth_decoder", "proprio_decoder")
+"""Internal-model modules left out of a bundle (used only by the reconstruction loss)."""
+INT8_MIN_SIZE = 16384
+"""Weight matrices (ndim >= 2) with at least this many entries are stored as int8."""
 
 
 class PolicyLoadError(ValueError):
@@ -37,9 +50,57 @@ class PolicyBundle:
     cfg: ExperimentConfig = struct.field(pytree_node=False)
 
 
-def _cast(tree: Any, dtype: Any) -> Any:
-    return jax.tree.map(lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating)
-                        else a, tree)
+@struct.dataclass
+class Int8Weight:
+    """A weight matrix ``w ≈ q * scale`` stored in 8 bits."""
+
+    q: jax.Array
+    """int8, the shape of ``w``; values in [-127, 127]."""
+    scale: jax.Array
+    """float16, (w.shape[-1],): one scale per output column."""
+
+
+def _compress_leaf(a: jax.Array) -> Any:
+    if not jnp.issubdtype(a.dtype, jnp.floating):
+        return a
+    if a.ndim >= 2 and a.size >= INT8_MIN_SIZE:
+        a = jnp.asarray(a, jnp.float32)
+        scale = jnp.max(jnp.abs(a.reshape(-1, a.shape[-1])), axis=0) / 127.0
+        scale = jnp.where(scale > 0, scale, 1.0).astype(jnp.float16)
+        q = jnp.clip(jnp.round(a / scale.astype(jnp.float32)), -127, 127).astype(jnp.int8)
+        return Int8Weight(q=q, scale=scale)
+    return a.astype(jnp.float16)
+
+
+def _expand_leaf(a: Any) -> jax.Array:
+    if isinstance(a, Int8Weight):
+        return a.q.astype(jnp.float32) * a.scale.astype(jnp.float32)
+    if jnp.issubdtype(a.dtype, jnp.floating):
+        return a.astype(jnp.float32)
+    return a
+
+
+def _without_decoders(model_params: im.InternalModelParams | None
+                      ) -> im.InternalModelParams | None:
+    if model_params is None:
+        return None
+    kept = {k: v for k, v in model_params.variables.items() if k not in EXPORT_DROPPED}
+    return model_params.replace(variables=kept)
+
+
+def compress(bundle: PolicyBundle) -> PolicyBundle:
+    """The stored form: decoders dropped, big kernels int8, other floats float16."""
+    return bundle.replace(
+        ac_params=jax.tree.map(_compress_leaf, bundle.ac_params),
+        model_params=jax.tree.map(_compress_leaf, _without_decoders(bundle.model_params)))
+
+
+def expand(stored: PolicyBundle) -> PolicyBundle:
+    """Inverse of :func:`compress` up to rounding: every floating leaf float32."""
+    is_q = lambda x: isinstance(x, Int8Weight)  # noqa: E731
+    return stored.replace(
+        ac_params=jax.tree.map(_expand_leaf, stored.ac_params, is_leaf=is_q),
+        model_params=jax.tree.map(_expand_leaf, stored.model_params, is_leaf=is_q))
 
 
 def export_policy(trainer: Any, ts: Any, out_dir: Path | str) -> Path:
@@ -48,13 +109,14 @@ def export_policy(trainer: Any, ts: Any, out_dir: Path | str) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     bundle = PolicyBundle(ac_params=ts.ac_params, model_params=ts.model_params,
                           normalizer=ts.normalizer, cfg=trainer.cfg)
-    small = _cast(jax.device_get(bundle), jnp.float16)
+    small = jax.device_get(compress(bundle))
     with Checkpointer(out, max_to_keep=1) as ck:
         ck.save(int(ts.iteration), small, {"robot": trainer.cfg.robot,
                                            "iteration": int(ts.iteration)})
     (out / "config.json").write_text(json.dumps({"experiment": config_to_dict(trainer.cfg)},
                                                 indent=2))
-    (out / BUNDLE_MARKER).write_text(json.dumps({"robot": trainer.cfg.robot,
+    (out / BUNDLE_MARKER).write_text(json.dumps({"format": BUNDLE_FORMAT,
+                                                 "robot": trainer.cfg.robot,
                                                  "iteration": int(ts.iteration)}))
     return out
 
@@ -90,13 +152,19 @@ def load_policy(path: Path | str, robot: str | None = None) -> tuple[PolicyBundl
     ts = trainer.init(jax.random.PRNGKey(0))
     is_bundle = (path / BUNDLE_MARKER).is_file()
     if is_bundle:
-        target = _cast(PolicyBundle(ac_params=ts.ac_params, model_params=ts.model_params,
-                                    normalizer=ts.normalizer, cfg=cfg), jnp.float16)
+        marker = json.loads((path / BUNDLE_MARKER).read_text())
+        if marker.get("format") != BUNDLE_FORMAT:
+            raise PolicyLoadError(
+                f"{path} is a policy bundle of format {marker.get('format', 'viploco-policy/1')!r}"
+                f", this viploco reads {BUNDLE_FORMAT!r}; re-export it from its training run "
+                "(viploco.training.export.export_policy) or retrain")
+        target = compress(PolicyBundle(ac_params=ts.ac_params, model_params=ts.model_params,
+                                       normalizer=ts.normalizer, cfg=cfg))
         with Checkpointer(path) as ck:
             restored = ck.restore_latest(target)
         if restored is None:
             raise PolicyLoadError(f"{path} holds no checkpoint")
-        bundle = _cast(restored[0], jnp.float32)
+        bundle = expand(restored[0])
     elif (path / "policy" / BUNDLE_MARKER).is_file():
         return load_policy(path / "policy", robot)
     else:
