@@ -1,0 +1,89 @@
+"""One JSON row summarising a training run (issue 4 evidence) from its metrics.jsonl.
+
+    python experiments/summarize_training.py RUN_DIR --device "NVIDIA H100 80GB HBM3" \
+        --command "viploco-train ..." --out experiments/results/<dir>/train_go1.json
+
+``env_steps_per_s`` is end to end: env steps of the logged iterations over their summed
+iteration wall time (rollout with the internal model in the loop, PPO and model updates;
+the first iteration, which carries the compilation, is left out and reported separately as
+``first_iteration_s``). ``tracking_lin_fraction`` is the mean lin-vel tracking reward per
+step over the last 10 % of iterations divided by its maximum (scale x policy dt).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from viploco.robots.spec import load_spec
+from viploco.training.logging import read_jsonl
+
+
+def summarize(run: Path) -> dict:
+    rows = read_jsonl(run / "metrics.jsonl")
+    if len(rows) < 2:
+        raise SystemExit(f"{run}: fewer than 2 logged iterations")
+    cfg = json.loads((run / "config.json").read_text())["experiment"]
+    robot, envs = cfg["robot"], cfg["train"]["num_envs"]
+    steps_per_iter = envs * cfg["ppo"]["steps_per_env"]
+    it_s = np.array([r["perf/iteration_s"] for r in rows[1:]])
+    spec = load_spec(robot)
+    phys = cfg["env"]["physics"]
+    dt = phys["timestep"] * phys["decimation"]
+    track_max = spec.reward_scales["tracking_lin"] * dt
+    tail = rows[-max(1, len(rows) // 10):]
+
+    def last(key: str) -> float:
+        v = rows[-1].get(key)
+        return float("nan") if v is None else float(v)
+
+    def first(key: str) -> float:
+        v = rows[0].get(key)
+        return float("nan") if v is None else float(v)
+
+    levels = {k.split("/", 1)[1]: (first(k), last(k)) for k in rows[-1]
+              if k.startswith("terrain/level_") and rows[-1][k] is not None}
+    peak = [r.get("perf/peak_device_mem_gb") for r in rows if r.get("perf/peak_device_mem_gb")]
+    return {
+        "robot": robot, "envs": envs, "iterations": len(rows),
+        "env_steps": last("perf/env_steps"),
+        "env_steps_per_s": float(steps_per_iter * len(it_s) / it_s.sum()),
+        "first_iteration_s": float(rows[0]["perf/iteration_s"]),
+        "peak_gpu_mem_gb": float(max(peak)) if peak else float("nan"),
+        "wall_minutes": last("perf/wall_s") / 60.0,
+        "mean_terrain_level": last("terrain/mean_level"),
+        "terrain_level_first_last": levels,
+        "episode_return_first_last": (first("episode/return"), last("episode/return")),
+        "tracking_lin_fraction": float(np.mean([r["reward/tracking_lin"] for r in tail])
+                                       / track_max),
+        "tracking_lin_fraction_first": float(rows[0]["reward/tracking_lin"] / track_max),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("run", type=Path)
+    ap.add_argument("--device", required=True)
+    ap.add_argument("--command", required=True)
+    ap.add_argument("--out", type=Path)
+    a = ap.parse_args()
+    row = {"device": a.device, **summarize(a.run)}
+    doc = {"meta": {"command": a.command, "device": a.device,
+                    "summarized": datetime.datetime.now(datetime.UTC).isoformat(
+                        timespec="seconds")},
+           "rows": [row]}
+    text = json.dumps(doc, indent=2, default=lambda x: None if isinstance(x, float)
+                      and math.isnan(x) else x)
+    if a.out:
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
