@@ -1,7 +1,10 @@
-"""The evaluator on a real (small) env: one compiled rollout shared by every test here.
+"""The evaluator on a real (small) env: two compiled rollouts shared by every test here.
 
 go1 on climb tiles, 3 envs, 2 s episodes, no randomisation, nominal action: the robot stands,
-so every first episode times out without reaching the goal (4 m or more ahead).
+so every first episode times out without reaching the goal (4 m or more ahead). The second
+compilation is the batched mode: one mixed env running 2 terrains x 2 levels x 3 episodes in
+one rollout, compared with the per-cell climb rollouts (the gap cells' tiles are compared
+with the per-cell tiles; a per-cell gap rollout would cost one more compilation).
 """
 
 import dataclasses
@@ -13,14 +16,18 @@ import pytest
 from viploco.env.config import EnvConfig, RandomizationConfig
 from viploco.env.factory import build_env
 from viploco.evaluation.controller import scripted_controller, zero_controller
-from viploco.evaluation.evaluate import (CellRunner, EvalConfig, cell_key, evaluate, load_trace,
-                                         read_results, write_results)
+from viploco.evaluation.evaluate import (CellRunner, EvalConfig, GridRunner, cell_key,
+                                         cell_tiles, evaluate, load_trace, read_results,
+                                         split_cell_key, write_results)
 from viploco.terrain.types import TerrainType
 
 EPISODES = 3
 HORIZON = 2
 BASE = EnvConfig(episode_length_s=2.0, randomization=RandomizationConfig(enabled=False))
-CFG = EvalConfig(terrains=(TerrainType.CLIMB,), levels=(1, 8), episodes=EPISODES, env=BASE)
+CFG = EvalConfig(terrains=(TerrainType.CLIMB,), levels=(1, 8), episodes=EPISODES, env=BASE,
+                 batch_cells=False)
+GRID = dataclasses.replace(CFG, terrains=(TerrainType.CLIMB, TerrainType.GAP), batch_cells=True)
+CELLS = [(t, lv) for t in GRID.terrains for lv in GRID.levels]
 
 
 @pytest.fixture(scope="module")
@@ -108,3 +115,90 @@ def test_wrong_action_shape_is_reported(setup):
     bad = zero_controller(env.action_size + 1)
     with pytest.raises(ValueError, match="actions of shape"):
         CellRunner(env, bad, EPISODES, max_steps=1)(jax.random.PRNGKey(0), 0)
+
+
+# ------------------------------------------------------------------------------------------
+# Batched mode: every cell in one rollout
+# ------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def grid(setup):
+    _, controller, _, _ = setup
+    mixed = build_env("go1", terrain="mixed", cfg=GRID.env_config(), curriculum=False)
+    runner = GridRunner(mixed, controller, len(CELLS), EPISODES, record=True)
+    return mixed, runner, runner(CELLS, GRID.seed)  # compiles once
+
+
+def _tiles_equal(a, b):
+    """Same tiles: integer/bool leaves exactly, float leaves to float32 rounding."""
+    for f in dataclasses.fields(a):
+        x, y = np.asarray(getattr(a, f.name)), np.asarray(getattr(b, f.name))
+        if np.issubdtype(x.dtype, np.floating):
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-6, err_msg=f.name)
+        else:
+            np.testing.assert_array_equal(x, y, err_msg=f.name)
+
+
+def test_batched_cells_equal_per_cell_rollouts(setup, grid):
+    _, _, runner, _ = setup
+    _, grid_runner, results = grid
+    assert grid_runner.batch == len(CELLS) * EPISODES and grid_runner.max_steps == 100
+    for (ttype, level), res in zip(CELLS, results, strict=True):
+        assert res.episodes == EPISODES
+        assert int(res.trace.terrain.terrain_type) == ttype and int(res.trace.terrain.level) == level
+        if ttype != TerrainType.CLIMB:
+            continue
+        ref = runner(cell_key(CFG.seed, ttype, level), level)  # compiled by `setup`
+        for k in ("success", "terminated", "truncated", "running", "length", "success_step",
+                  "goal_x"):
+            np.testing.assert_array_equal(res.per_episode[k], ref.per_episode[k], err_msg=k)
+        for k in ("episode_return", "distance"):
+            np.testing.assert_allclose(res.per_episode[k], ref.per_episode[k], atol=1e-5)
+        np.testing.assert_allclose(res.trace.qpos, ref.trace.qpos, atol=1e-5)
+        np.testing.assert_allclose(res.trace.predicted_com, ref.trace.predicted_com, atol=1e-5)
+        _tiles_equal(res.trace.terrain, ref.trace.terrain)
+        assert res.metrics() == pytest.approx(ref.metrics(), abs=1e-5)
+
+
+def test_batched_tiles_equal_per_cell_tiles(grid):
+    mixed, grid_runner, results = grid
+    tiles = grid_runner.tiles(CELLS, GRID.seed)  # leaves (C, E, ...)
+    per_cell = jax.jit(cell_tiles, static_argnums=(0, 3))  # what CellRunner generates
+    for c, ((ttype, level), res) in enumerate(zip(CELLS, results, strict=True)):
+        keys = split_cell_key(cell_key(GRID.seed, ttype, level), EPISODES)
+        ref = per_cell(int(ttype), level, keys.tile, mixed.terrain.cfg.tiles)
+        assert np.all(np.asarray(ref.terrain_type) == ttype)
+        _tiles_equal(jax.tree.map(lambda x, c=c: x[c], tiles), ref)
+        np.testing.assert_allclose(res.per_episode["goal_x"], np.asarray(ref.goal_x), atol=1e-6)
+        _tiles_equal(res.trace.terrain, jax.tree.map(lambda x: x[0], ref))
+
+
+def test_evaluate_batched_rows_match_per_type_rows(setup, grid, tmp_path):
+    env, controller, _, _ = setup
+    mixed, _, _ = grid
+    rows_grid = evaluate("go1", "scripted", "none", lambda e: controller, GRID,
+                         trace_dir=tmp_path / "grid", mixed_env=mixed)  # compiled by `grid`
+    rows_cell = evaluate("go1", "scripted", "none", lambda e: controller, CFG,
+                         trace_dir=tmp_path / "cell", env_factory=lambda t: env)
+    assert [(r["terrain"], r["level"]) for r in rows_grid] == [
+        ("climb", 1), ("climb", 8), ("gap", 1), ("gap", 8)]
+    for rg, rc in zip(rows_grid, rows_cell):  # the climb rows
+        assert rg.keys() == rc.keys()
+        assert rg == pytest.approx(rc, abs=1e-5)
+    for r in rows_grid:
+        assert (tmp_path / "grid" / r["trace"]).is_file()
+
+
+def test_batched_mode_rejects_mismatched_envs(setup, grid):
+    env, controller, _, _ = setup
+    mixed, _, _ = grid
+    with pytest.raises(ValueError, match="fixed tile type"):
+        evaluate("go1", "m", "none", lambda e: controller, GRID, mixed_env=env)
+    with pytest.raises(ValueError, match="fixed_command"):
+        evaluate("go1", "m", "none", lambda e: controller,
+                 dataclasses.replace(GRID, command_vx=0.3), mixed_env=mixed)
+    with pytest.raises(ValueError, match="mixed_env"):
+        evaluate("go1", "m", "none", lambda e: controller, GRID, mixed_env=mixed,
+                 env_factory=lambda t: env)
+    with pytest.raises(ValueError, match="runs 4 cells"):
+        GridRunner(mixed, controller, len(CELLS), EPISODES)(CELLS[:2], 0)

@@ -1,9 +1,20 @@
 """Success/return evaluation of a controller on fixed terrain types and levels (Fig. 4).
 
-Protocol (fact sheet C, "Evaluation: one type, row = difficulty, cmd .6"): for every terrain
-type, one env is built on that type with the curriculum off; for every level, ``episodes``
-envs run in parallel with the forward command fixed at ``command_vx`` (heading mode steers
-yaw towards 0), each on its own tile of that type and level.
+Protocol (fact sheet C, "Evaluation: one type, row = difficulty, cmd .6"): for every
+(terrain type, level) cell, ``episodes`` envs run with the curriculum off and the forward
+command fixed at ``command_vx`` (heading mode steers yaw towards 0), each on its own tile of
+that type and level. The tile and the reset key of env e of a cell come from the cell's key
+(:func:`cell_key`, :func:`split_cell_key`) only, so a cell's tiles and first states do not
+depend on which other cells run, nor on the mode:
+
+* **batched** (``EvalConfig.batch_cells``, default; :class:`GridRunner`): ONE env on the
+  mixed tile hooks and ONE compiled rollout of T x L x ``episodes`` parallel envs, every env
+  on its own cell's tile (6 x 10 x 20 = 1200 envs for the paper protocol: one compilation
+  and one rollout instead of 6 and 60 small ones). The controller acts on the whole batch;
+  one that draws random numbers (MPPI) draws other samples than per cell.
+* **per type** (``batch_cells=False``; :class:`CellRunner`): one env (one compilation) per
+  terrain type, one rollout of ``episodes`` envs per level; for planners whose memory does
+  not fit the whole batch.
 
 **Success.** An episode is a success iff, at some policy step of that episode before it
 ends, the robot's base position satisfies ``x >= terrain.goal_x`` (the tile's goal, 0.5 m
@@ -37,7 +48,7 @@ import json
 import os
 import platform
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +63,7 @@ from viploco.env.factory import build_env
 from viploco.env.state import EnvState
 from viploco.env.tile_terrain import TileTerrainHooks
 from viploco.evaluation.controller import PREDICTED_COM, Controller
-from viploco.terrain.tiles import Terrain, generate
+from viploco.terrain.tiles import Terrain, TerrainConfig, generate
 from viploco.terrain.types import NUM_LEVELS, TerrainType
 
 RESULTS_FORMAT = "viploco-eval-results/1"
@@ -73,11 +84,17 @@ class EvalConfig:
     """What to evaluate. The env itself (randomisation, episode length) comes from ``env``."""
 
     terrains: tuple[TerrainType, ...] = DEFAULT_TERRAINS
-    """Terrain types, one env (one compilation) per type."""
+    """Terrain types (rows are terrain-major)."""
     levels: tuple[int, ...] = tuple(range(NUM_LEVELS))
-    """Difficulty levels 0..9 (all levels share the type's compilation)."""
+    """Difficulty levels 0..9."""
     episodes: int = 20
     """Episodes (parallel envs) per (terrain, level) cell."""
+    batch_cells: bool = True
+    """All T x L cells in one rollout of T x L x episodes parallel envs on one mixed-type env
+    (one compilation, one rollout); False = one env (one compilation) per terrain type and one
+    rollout of ``episodes`` envs per level, for planners whose memory does not fit the whole
+    batch. Tiles and first states are the same in both modes (see :class:`GridRunner` for
+    how the controller's random numbers differ)."""
     command_vx: float = 0.6
     """Fixed forward command [m/s] (yaw: heading mode towards 0 on tiles)."""
     seed: int = 0
@@ -287,7 +304,7 @@ def load_trace(path: Path) -> EpisodeTrace:
 
 
 # ------------------------------------------------------------------------------------------
-# One (terrain, level) cell
+# Rollouts: one (terrain, level) cell, or every cell at once
 # ------------------------------------------------------------------------------------------
 
 @dataclasses.dataclass(frozen=True)
@@ -325,7 +342,166 @@ def _tile_hooks(env: LocomotionEnv) -> TileTerrainHooks:
     return env.terrain
 
 
-class CellRunner:
+def cell_key(seed: int, terrain: TerrainType, level: int) -> jax.Array:
+    """The PRNG key of one (terrain, level) cell."""
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), int(terrain))
+    return jax.random.fold_in(key, int(level))
+
+
+@struct.dataclass
+class CellKeys:
+    """The keys one cell's key splits into (both modes derive tiles and resets from these)."""
+
+    env: jax.Array
+    """(E, 2) reset keys, one per env."""
+    tile: jax.Array
+    """(E, 2) tile keys, one per env."""
+    ctrl: jax.Array
+    """(2,) controller init key."""
+    loop: jax.Array
+    """(2,) key of the rollout loop (one per policy step is split off it)."""
+
+
+def split_cell_key(key: jax.Array, episodes: int) -> CellKeys:
+    """``k_reset, k_ctrl, k_loop = split(key, 3)``; ``k_env, k_tile = split(k_reset)``; then
+    ``episodes`` env keys and tile keys."""
+    k_reset, k_ctrl, k_loop = jax.random.split(key, 3)
+    k_env, k_tile = jax.random.split(k_reset)
+    return CellKeys(env=jax.random.split(k_env, episodes),
+                    tile=jax.random.split(k_tile, episodes), ctrl=k_ctrl, loop=k_loop)
+
+
+def cell_tiles(terrain_type: int | jax.Array, level: int | jax.Array, tile_keys: jax.Array,
+               tiles: TerrainConfig) -> Terrain:
+    """One cell's tiles: leaves with a leading (E,) axis, one tile per key of ``tile_keys``
+    (E, 2). A Python-int ``terrain_type`` builds that type only; a traced one selects it
+    (``generate``'s ``lax.switch``), with the same tiles."""
+    return jax.vmap(lambda k: generate(terrain_type, level, k, tiles))(tile_keys)
+
+
+def _slot(raw: dict[str, Any], r: int) -> dict[str, Any]:
+    """Recorded slot ``r`` of a host trace dict (every recorded array has an (R,) slot axis:
+    axis 1 for per-step arrays, axis 0 for ``qpos0`` and ``terrain``)."""
+    out = {k: raw[k][:, r] for k in ("qpos", "done", PREDICTED_COM) if k in raw}
+    out["qpos0"] = raw["qpos0"][r]
+    out["terrain"] = jax.tree.map(lambda x: x[r], raw["terrain"])
+    return out
+
+
+class _Rollout:
+    """What both runners share: one jitted ``lax.scan`` of ``max_steps`` policy steps of a batch
+    of ``batch`` envs from given first states, the tally of their first episodes, and (with
+    ``record``) qpos / done / predicted CoM of the envs ``record_index`` only.
+
+    Runners of equal class, env object, controller, sizes and record flag are equal (hash and
+    ``==``) and so share one compilation of the jitted rollout (e.g. a second
+    :func:`evaluate` on the same env)."""
+
+    def __init__(self, env: LocomotionEnv, controller: Controller, batch: int,
+                 max_steps: int | None, record: bool, record_index: tuple[int, ...]) -> None:
+        self.env = env
+        self.controller = controller
+        self.batch = batch
+        self.max_steps = env.episode_steps if max_steps is None else int(max_steps)
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        self.record = record
+        self.record_index = record_index
+        self.hooks = _tile_hooks(env)
+        self.prediction_stride = (controller.prediction_stride
+                                  if controller.prediction_stride is not None
+                                  else env.cfg.model_decimation)
+        if self.prediction_stride < 1:
+            raise ValueError(f"controller {controller.name!r}: prediction_stride must be >= 1")
+
+    def _identity(self) -> tuple[Any, ...]:
+        return (type(self), id(self.env), self.controller, self.batch, self.max_steps,
+                self.record, self.record_index)
+
+    def __hash__(self) -> int:  # static argument of the shared jitted rollout
+        return hash(self._identity())
+
+    def __eq__(self, other: object) -> bool:
+        return (isinstance(other, _Rollout) and other.env is self.env
+                and other._identity() == self._identity())
+
+    def _act(self, ctrl: Any, state: EnvState, key: jax.Array
+             ) -> tuple[jax.Array, Any, dict[str, jax.Array]]:
+        actions, ctrl, info = self.controller.act(ctrl, state, key)
+        want = (self.batch, self.env.action_size)
+        if tuple(actions.shape) != want:
+            raise ValueError(f"controller {self.controller.name!r} returned actions of shape "
+                             f"{tuple(actions.shape)}; expected (B, na) = {want}")
+        pred = info.get(PREDICTED_COM)
+        if pred is not None and (pred.ndim != 3 or pred.shape[0] != self.batch):
+            raise ValueError(f"controller {self.controller.name!r}: info['{PREDICTED_COM}'] has "
+                             f"shape {tuple(pred.shape)}; expected (B={self.batch}, H+1, dx)")
+        return actions, ctrl, info
+
+    def _scan(self, s0: EnvState, k_ctrl: jax.Array, k_loop: jax.Array
+              ) -> tuple[EpisodeTally, dict[str, Any] | None]:
+        """Roll ``s0`` (B envs) out; returns the (B,) tally and, with ``record``, the traces of
+        the envs ``record_index`` (R of them): qpos (T, R, nq), done (T, R), optionally
+        predicted_com (T, R, H + 1, dx), qpos0 (R, nq) and their tiles (leaves (R, ...))."""
+        env = self.env
+        c0 = self.controller.init(k_ctrl, s0)
+        tally0 = init_tally(step_record(s0), s0.info.terrain.goal_x)
+        decimation = env.cfg.model_decimation
+        idx = jnp.asarray(self.record_index, jnp.int32)
+        record = self.record
+
+        def body(carry: tuple, t: jax.Array) -> tuple[tuple, dict[str, jax.Array] | None]:
+            state, ctrl, tally, k = carry
+            k, k_act = jax.random.split(k)
+            actions, ctrl, info = self._act(ctrl, state, k_act)
+            refresh = ((t + 1) % decimation) == 0  # depth at 10 Hz, fresh at times 0, 5, ...
+            state = jax.vmap(env.step, in_axes=(0, 0, None))(state, actions, refresh)
+            tally = update_tally(tally, step_record(state))
+            out = None
+            if record:
+                out = {"qpos": state.data.qpos[idx], "done": state.done[idx]}
+                if PREDICTED_COM in info:
+                    out[PREDICTED_COM] = info[PREDICTED_COM][idx]
+            return (state, ctrl, tally, k), out
+
+        (_, _, tally, _), outs = jax.lax.scan(body, (s0, c0, tally0, k_loop),
+                                              jnp.arange(self.max_steps))
+        trace = None
+        if record:
+            trace = dict(outs)
+            trace["qpos0"] = s0.data.qpos[idx]
+            trace["terrain"] = jax.tree.map(lambda x: x[idx], s0.info.terrain)
+        return tally, trace
+
+    def _result(self, tally: EpisodeTally, raw: dict[str, Any] | None) -> CellResult:
+        """One cell's result from its host tally ((E,) leaves) and its recorded slot (the
+        cell's env 0, see :func:`_slot`) or None."""
+        summary = summarize(tally, self.env.dt)
+        per_episode = {f.name: getattr(tally, f.name) for f in dataclasses.fields(EpisodeTally)}
+        trace = None if raw is None else self._trace(raw, tally)
+        return CellResult(episodes=int(tally.running.shape[0]), per_episode=per_episode,
+                          trace=trace, **summary)
+
+    def _trace(self, raw: dict[str, Any], tally: EpisodeTally) -> EpisodeTrace:
+        """Cut a cell's env 0's recorded arrays to its first episode's states."""
+        qpos = np.concatenate([raw["qpos0"][None], raw["qpos"]], axis=0)  # (T + 1, nq)
+        # done at step L (1-based): states 0..L-1 belong to the first episode.
+        n_states = int(tally.length[0]) if not tally.running[0] else qpos.shape[0]
+        pred = raw.get(PREDICTED_COM)
+        if pred is not None:
+            pred = pred[:min(n_states, pred.shape[0])]
+        return EpisodeTrace(qpos=qpos[:n_states], predicted_com=pred, terrain=raw["terrain"],
+                            dt=self.env.dt, prediction_stride=int(self.prediction_stride),
+                            success=bool(tally.success[0]),
+                            terminated=bool(tally.terminated[0]))
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _run(runner: _Rollout, *args: Any) -> tuple[EpisodeTally, dict[str, Any] | None]:
+    return runner._rollout(*args)  # type: ignore[attr-defined]
+
+
+class CellRunner(_Rollout):
     """A compiled evaluation of ``episodes`` parallel envs; call it once per cell.
 
     ``runner(key, level)`` runs one jitted ``lax.scan`` of ``max_steps`` policy steps. With a
@@ -340,119 +516,107 @@ class CellRunner:
                  max_steps: int | None = None, record: bool = False) -> None:
         if episodes < 1:
             raise ValueError(f"episodes must be >= 1, got {episodes}")
-        self.env = env
-        self.controller = controller
+        super().__init__(env, controller, episodes, max_steps, record, record_index=(0,))
         self.episodes = episodes
-        self.max_steps = env.episode_steps if max_steps is None else int(max_steps)
-        if self.max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
-        self.record = record
-        self.hooks = _tile_hooks(env)
-        self.prediction_stride = (controller.prediction_stride
-                                  if controller.prediction_stride is not None
-                                  else env.cfg.model_decimation)
-        if self.prediction_stride < 1:
-            raise ValueError(f"controller {controller.name!r}: prediction_stride must be >= 1")
 
-    def _identity(self) -> tuple[Any, ...]:
-        return (id(self.env), self.controller, self.episodes, self.max_steps, self.record)
-
-    def __hash__(self) -> int:  # static argument of the shared jitted rollout
-        return hash(self._identity())
-
-    def __eq__(self, other: object) -> bool:
-        return (isinstance(other, CellRunner) and other.env is self.env
-                and other._identity() == self._identity())
-
-    def _reset(self, key: jax.Array, level: jax.Array | None) -> EnvState:
-        env, n = self.env, self.episodes
-        k_env, k_tile = jax.random.split(key)
-        env_keys = jax.random.split(k_env, n)
+    def _reset(self, keys: CellKeys, level: jax.Array | None) -> EnvState:
+        env = self.env
         if level is None:
-            return jax.vmap(env.reset)(env_keys)
+            return jax.vmap(env.reset)(keys.env)
         fixed = self.hooks.cfg.fixed_type
         if fixed is None:
             raise ValueError("a level needs an env with one terrain type (build_env(robot, "
                              "terrain='<type name>')); this env mixes types: pass level=None")
-        tiles = self.hooks.cfg.tiles
-        terrains = jax.vmap(lambda k: generate(int(fixed), level, k, tiles))(
-            jax.random.split(k_tile, n))
-        return jax.vmap(env.reset_with_terrain)(env_keys, terrains)
-
-    def _act(self, ctrl: Any, state: EnvState, key: jax.Array
-             ) -> tuple[jax.Array, Any, dict[str, jax.Array]]:
-        actions, ctrl, info = self.controller.act(ctrl, state, key)
-        want = (self.episodes, self.env.action_size)
-        if tuple(actions.shape) != want:
-            raise ValueError(f"controller {self.controller.name!r} returned actions of shape "
-                             f"{tuple(actions.shape)}; expected (B, na) = {want}")
-        pred = info.get(PREDICTED_COM)
-        if pred is not None and (pred.ndim != 3 or pred.shape[0] != self.episodes):
-            raise ValueError(f"controller {self.controller.name!r}: info['{PREDICTED_COM}'] has "
-                             f"shape {tuple(pred.shape)}; expected (B={self.episodes}, H+1, dx)")
-        return actions, ctrl, info
+        terrains = cell_tiles(int(fixed), level, keys.tile, self.hooks.cfg.tiles)
+        return jax.vmap(env.reset_with_terrain)(keys.env, terrains)
 
     def _rollout(self, key: jax.Array, level: jax.Array | None
                  ) -> tuple[EpisodeTally, dict[str, Any] | None]:
-        env = self.env
-        k_reset, k_ctrl, k_loop = jax.random.split(key, 3)
-        s0 = self._reset(k_reset, level)
-        c0 = self.controller.init(k_ctrl, s0)
-        tally0 = init_tally(step_record(s0), s0.info.terrain.goal_x)
-        decimation = env.cfg.model_decimation
-        record = self.record
-
-        def body(carry: tuple, t: jax.Array) -> tuple[tuple, dict[str, jax.Array] | None]:
-            state, ctrl, tally, k = carry
-            k, k_act = jax.random.split(k)
-            actions, ctrl, info = self._act(ctrl, state, k_act)
-            refresh = ((t + 1) % decimation) == 0  # depth at 10 Hz, fresh at times 0, 5, ...
-            state = jax.vmap(env.step, in_axes=(0, 0, None))(state, actions, refresh)
-            tally = update_tally(tally, step_record(state))
-            out = None
-            if record:
-                out = {"qpos": state.data.qpos[0], "done": state.done[0]}
-                if PREDICTED_COM in info:
-                    out[PREDICTED_COM] = info[PREDICTED_COM][0]
-            return (state, ctrl, tally, k), out
-
-        (_, _, tally, _), outs = jax.lax.scan(body, (s0, c0, tally0, k_loop),
-                                              jnp.arange(self.max_steps))
-        trace = None
-        if record:
-            trace = dict(outs)
-            trace["qpos0"] = s0.data.qpos[0]
-            trace["terrain"] = jax.tree.map(lambda x: x[0], s0.info.terrain)
-        return tally, trace
+        keys = split_cell_key(key, self.episodes)
+        return self._scan(self._reset(keys, level), keys.ctrl, keys.loop)
 
     def __call__(self, key: jax.Array, level: int | None = None) -> CellResult:
         lv = None if level is None else jnp.asarray(level, jnp.int32)
-        tally, raw = _run_cell(self, key, lv)
-        tally = jax.tree.map(np.asarray, tally)
-        summary = summarize(tally, self.env.dt)
-        per_episode = {f.name: getattr(tally, f.name) for f in dataclasses.fields(EpisodeTally)}
-        trace = None if raw is None else self._trace(jax.tree.map(np.asarray, raw), tally)
-        return CellResult(episodes=self.episodes, per_episode=per_episode, trace=trace,
-                          **summary)
+        tally, raw = jax.tree.map(np.asarray, _run(self, key, lv))
+        return self._result(tally, None if raw is None else _slot(raw, 0))
 
-    def _trace(self, raw: dict[str, Any], tally: EpisodeTally) -> EpisodeTrace:
-        """Cut env 0's recorded arrays to its first episode's states."""
-        qpos = np.concatenate([raw["qpos0"][None], raw["qpos"]], axis=0)  # (T + 1, nq)
-        # done at step L (1-based): states 0..L-1 belong to the first episode.
-        n_states = int(tally.length[0]) if not tally.running[0] else qpos.shape[0]
-        pred = raw.get(PREDICTED_COM)
-        if pred is not None:
-            pred = pred[:min(n_states, pred.shape[0])]
-        return EpisodeTrace(qpos=qpos[:n_states], predicted_com=pred, terrain=raw["terrain"],
-                            dt=self.env.dt, prediction_stride=int(self.prediction_stride),
-                            success=bool(tally.success[0]),
-                            terminated=bool(tally.terminated[0]))
+
+Cell = tuple[TerrainType, int]
+"""A (terrain type, level) cell."""
+
+
+class GridRunner(_Rollout):
+    """Every cell in ONE compiled rollout: ``cells`` x ``episodes`` envs of one env object.
+
+    ``runner(cells, seed)`` gives env ``c * episodes + e`` the tile and reset key that a
+    :class:`CellRunner` gives env ``e`` of cell ``c`` (:func:`split_cell_key` of
+    :func:`cell_key`), so tiles and first states equal the per-cell ones. Types and levels are
+    traced: one compilation serves every grid of ``cells`` cells. The env may have any tile
+    hooks (``reset_with_terrain`` takes every type); build it with ``terrain='mixed'``.
+
+    The controller acts on the whole (cells * episodes) batch with ONE init key and ONE loop
+    key (those of the first cell): a controller that draws random numbers (MPPI, the internal
+    model's latent samples) draws other samples than per cell, unless there is one cell; a
+    deterministic one sees the per-cell env trajectories up to floating-point batch effects.
+    With ``record``, env 0 of every cell is recorded.
+    """
+
+    def __init__(self, env: LocomotionEnv, controller: Controller, cells: int, episodes: int,
+                 max_steps: int | None = None, record: bool = False) -> None:
+        if cells < 1 or episodes < 1:
+            raise ValueError(f"cells and episodes must be >= 1, got {cells}, {episodes}")
+        super().__init__(env, controller, cells * episodes, max_steps, record,
+                         record_index=tuple(c * episodes for c in range(cells)))
+        self.cells = cells
+        self.episodes = episodes
+
+    def _keys(self, keys: jax.Array) -> CellKeys:
+        """(C, 2) cell keys -> their split keys, leaves (C, E, 2) / (C, 2)."""
+        return jax.vmap(split_cell_key, in_axes=(0, None))(keys, self.episodes)
+
+    def _tiles(self, keys: CellKeys, types: jax.Array, levels: jax.Array) -> Terrain:
+        """Tiles of every env, leaves (C, E, ...)."""
+        tiles = self.hooks.cfg.tiles
+        return jax.vmap(lambda t, lv, k: cell_tiles(t, lv, k, tiles))(types, levels, keys.tile)
+
+    def _rollout(self, keys: jax.Array, types: jax.Array, levels: jax.Array
+                 ) -> tuple[EpisodeTally, dict[str, Any] | None]:
+        ck = self._keys(keys)
+
+        def flat(x: jax.Array) -> jax.Array:  # (C, E, ...) -> (B, ...), env b = c * E + e
+            return x.reshape((self.batch,) + x.shape[2:])
+
+        terrains = jax.tree.map(flat, self._tiles(ck, types, levels))
+        s0 = jax.vmap(self.env.reset_with_terrain)(flat(ck.env), terrains)
+        return self._scan(s0, ck.ctrl[0], ck.loop[0])
+
+    def _args(self, cells: Sequence[Cell], seed: int) -> tuple[jax.Array, jax.Array, jax.Array]:
+        if len(cells) != self.cells:
+            raise ValueError(f"this runner runs {self.cells} cells, got {len(cells)}")
+        keys = jnp.stack([cell_key(seed, t, lv) for t, lv in cells])
+        types = jnp.asarray([int(t) for t, _ in cells], jnp.int32)
+        levels = jnp.asarray([int(lv) for _, lv in cells], jnp.int32)
+        return keys, types, levels
+
+    def _first_tiles(self, keys: jax.Array, types: jax.Array, levels: jax.Array) -> Terrain:
+        return self._tiles(self._keys(keys), types, levels)
+
+    def tiles(self, cells: Sequence[Cell], seed: int) -> Terrain:
+        """The first-episode tiles of every env (leaves (C, E, ...)), without a rollout."""
+        return _run_tiles(self, *self._args(cells, seed))
+
+    def __call__(self, cells: Sequence[Cell], seed: int) -> list[CellResult]:
+        """One result per cell, in the order of ``cells``."""
+        tally, raw = jax.tree.map(np.asarray, _run(self, *self._args(cells, seed)))
+        per_cell = jax.tree.map(lambda x: x.reshape((self.cells, self.episodes)), tally)
+        return [self._result(jax.tree.map(lambda x, c=c: x[c], per_cell),
+                             None if raw is None else _slot(raw, c))
+                for c in range(self.cells)]
 
 
 @functools.partial(jax.jit, static_argnums=0)
-def _run_cell(runner: CellRunner, key: jax.Array, level: jax.Array | None
-              ) -> tuple[EpisodeTally, dict[str, Any] | None]:
-    return runner._rollout(key, level)
+def _run_tiles(runner: GridRunner, *args: jax.Array) -> Terrain:
+    return runner._first_tiles(*args)
 
 
 def evaluate_cell(env: LocomotionEnv, controller: Controller, episodes: int, key: jax.Array,
@@ -466,18 +630,19 @@ def evaluate_cell(env: LocomotionEnv, controller: Controller, episodes: int, key
     return CellRunner(env, controller, episodes, max_steps=max_steps, record=record)(key, level)
 
 
-def cell_key(seed: int, terrain: TerrainType, level: int) -> jax.Array:
-    """The PRNG key of one (terrain, level) cell."""
-    key = jax.random.fold_in(jax.random.PRNGKey(seed), int(terrain))
-    return jax.random.fold_in(key, int(level))
-
-
 # ------------------------------------------------------------------------------------------
 # Full evaluation
 # ------------------------------------------------------------------------------------------
 
 ControllerFactory = Callable[[LocomotionEnv], Controller]
-"""Builds the controller for one env (sizes, checkpoint); called once per terrain type."""
+"""Builds the controller for one env (sizes, checkpoint); called once per env (per terrain
+type, or once in batched mode)."""
+
+
+def _check_command(env: LocomotionEnv, what: str, env_cfg: EnvConfig) -> None:
+    if env.cfg.fixed_command != env_cfg.fixed_command:
+        raise ValueError(f"{what} has fixed_command {env.cfg.fixed_command}; the evaluation "
+                         f"needs {env_cfg.fixed_command} (EvalConfig.env_config())")
 
 
 def _check_env(env: LocomotionEnv, ttype: TerrainType, env_cfg: EnvConfig) -> None:
@@ -485,9 +650,15 @@ def _check_env(env: LocomotionEnv, ttype: TerrainType, env_cfg: EnvConfig) -> No
     if hooks.cfg.fixed_type != ttype:
         raise ValueError(f"env for {ttype.name} has tile type {hooks.cfg.fixed_type!r}; build it "
                          f"with build_env(robot, terrain={ttype.name.lower()!r})")
-    if env.cfg.fixed_command != env_cfg.fixed_command:
-        raise ValueError(f"env for {ttype.name} has fixed_command {env.cfg.fixed_command}; the "
-                         f"evaluation needs {env_cfg.fixed_command} (EvalConfig.env_config())")
+    _check_command(env, f"env for {ttype.name}", env_cfg)
+
+
+def _check_mixed_env(env: LocomotionEnv, env_cfg: EnvConfig) -> None:
+    hooks = _tile_hooks(env)
+    if hooks.cfg.fixed_type is not None:
+        raise ValueError(f"mixed_env has the fixed tile type {hooks.cfg.fixed_type!r}; build it "
+                         "with build_env(robot, terrain='mixed', curriculum=False)")
+    _check_command(env, "mixed_env", env_cfg)
 
 
 def trace_filename(terrain: TerrainType, level: int) -> str:
@@ -495,27 +666,13 @@ def trace_filename(terrain: TerrainType, level: int) -> str:
     return f"trace_{terrain.name.lower()}_L{int(level)}.npz"
 
 
-def evaluate(robot: str, method: str, planner: str, controller_factory: ControllerFactory,
-             cfg: EvalConfig, *, trace_dir: Path | None = None,
-             on_row: Callable[[dict[str, Any]], None] | None = None,
-             env_factory: Callable[[TerrainType], LocomotionEnv] | None = None
-             ) -> list[dict[str, Any]]:
-    """Evaluate one controller on every (terrain, level) of ``cfg``; one row per cell.
-
-    Rows have keys ``robot, method, planner, terrain, level, episodes, success_rate,
-    mean_return`` plus ``std_return, mean_distance, fall_rate, timeout_rate, unfinished_rate,
-    mean_length_s, command_vx, seed, max_steps`` (and ``trace``: the file name under
-    ``trace_dir`` when given; env 0's first episode of every cell is then saved there).
-    ``method`` and ``planner`` are labels (e.g. "vip-loco", "mppi" / "none").
-    ``on_row`` is called with each row as soon as it is ready (progress, partial saves).
-    ``env_factory(terrain_type) -> env`` replaces the default
-    ``build_env(robot, terrain=<type>, cfg=cfg.env_config(), curriculum=False)`` (custom tiles,
-    or reusing an env whose rollout is already compiled); its env must be of that type and
-    use the evaluation command.
-    """
-    rows: list[dict[str, Any]] = []
+def _cell_results_per_type(robot: str, controller_factory: ControllerFactory, cfg: EvalConfig,
+                           record: bool,
+                           env_factory: Callable[[TerrainType], LocomotionEnv] | None
+                           ) -> Iterator[tuple[Cell, CellResult, int]]:
+    """(cell, result, max_steps) per cell, terrain-major: one env and compilation per type,
+    one rollout per level."""
     env_cfg = cfg.env_config()
-    record = trace_dir is not None
     for ttype in cfg.terrains:
         if env_factory is None:
             env = build_env(robot, terrain=ttype.name.lower(), cfg=env_cfg,
@@ -526,19 +683,72 @@ def evaluate(robot: str, method: str, planner: str, controller_factory: Controll
         runner = CellRunner(env, controller_factory(env), cfg.episodes,
                             max_steps=cfg.max_steps, record=record)
         for level in cfg.levels:
-            res = runner(cell_key(cfg.seed, ttype, level), int(level))
-            row: dict[str, Any] = {"robot": robot, "method": method, "planner": planner,
-                                   "terrain": ttype.name.lower(), "level": int(level)}
-            row.update(res.metrics())
-            row.update({"command_vx": float(cfg.command_vx), "seed": int(cfg.seed),
-                        "max_steps": runner.max_steps})
-            if record and res.trace is not None:
-                name = trace_filename(ttype, level)
-                save_trace(res.trace, Path(trace_dir) / name)
-                row["trace"] = name
-            rows.append(row)
-            if on_row is not None:
-                on_row(row)
+            yield (ttype, int(level)), runner(cell_key(cfg.seed, ttype, level), int(level)), \
+                runner.max_steps
+
+
+def _cell_results_batched(robot: str, controller_factory: ControllerFactory, cfg: EvalConfig,
+                          record: bool, mixed_env: LocomotionEnv | None
+                          ) -> Iterator[tuple[Cell, CellResult, int]]:
+    """The same as :func:`_cell_results_per_type`, from one rollout of every cell."""
+    env_cfg = cfg.env_config()
+    env = (mixed_env if mixed_env is not None else
+           build_env(robot, terrain="mixed", cfg=env_cfg, curriculum=False))
+    _check_mixed_env(env, env_cfg)
+    cells = [(t, int(lv)) for t in cfg.terrains for lv in cfg.levels]
+    runner = GridRunner(env, controller_factory(env), len(cells), cfg.episodes,
+                        max_steps=cfg.max_steps, record=record)
+    for cell, res in zip(cells, runner(cells, cfg.seed), strict=True):
+        yield cell, res, runner.max_steps
+
+
+def evaluate(robot: str, method: str, planner: str, controller_factory: ControllerFactory,
+             cfg: EvalConfig, *, trace_dir: Path | None = None,
+             on_row: Callable[[dict[str, Any]], None] | None = None,
+             env_factory: Callable[[TerrainType], LocomotionEnv] | None = None,
+             mixed_env: LocomotionEnv | None = None) -> list[dict[str, Any]]:
+    """Evaluate one controller on every (terrain, level) of ``cfg``; one row per cell.
+
+    Rows have keys ``robot, method, planner, terrain, level, episodes, success_rate,
+    mean_return`` plus ``std_return, mean_distance, fall_rate, timeout_rate, unfinished_rate,
+    mean_length_s, command_vx, seed, max_steps`` (and ``trace``: the file name under
+    ``trace_dir`` when given; env 0's first episode of every cell is then saved there), in
+    the order terrain-major, then level, whatever the mode.
+    ``method`` and ``planner`` are labels (e.g. "vip-loco", "mppi" / "none").
+    ``on_row`` is called with each row as soon as it is ready (progress, partial saves; in
+    batched mode all rows are ready after the one rollout).
+
+    With ``cfg.batch_cells`` (default), every cell runs in one rollout (:class:`GridRunner`)
+    of ``mixed_env`` (default ``build_env(robot, terrain='mixed', cfg=cfg.env_config(),
+    curriculum=False)``; pass one to reuse its compilation; ``controller_factory`` is called
+    once, with it). ``env_factory`` selects the per-type mode (as ``batch_cells=False``):
+    ``env_factory(terrain_type) -> env`` replaces the default ``build_env(robot,
+    terrain=<type>, cfg=cfg.env_config(), curriculum=False)`` (custom tiles, or reusing an env
+    whose rollout is already compiled); its env must be of that type and use the evaluation
+    command.
+    """
+    batched = cfg.batch_cells and env_factory is None
+    if mixed_env is not None and not batched:
+        raise ValueError("mixed_env is the env of the batched mode; it cannot be combined with "
+                         "env_factory or EvalConfig.batch_cells=False")
+    record = trace_dir is not None
+    results = (_cell_results_batched(robot, controller_factory, cfg, record, mixed_env)
+               if batched else
+               _cell_results_per_type(robot, controller_factory, cfg, record, env_factory))
+    rows: list[dict[str, Any]] = []
+    for (ttype, level), res, max_steps in results:
+        row: dict[str, Any] = {"robot": robot, "method": method, "planner": planner,
+                               "terrain": ttype.name.lower(), "level": level}
+        row.update(res.metrics())
+        row.update({"command_vx": float(cfg.command_vx), "seed": int(cfg.seed),
+                    "max_steps": max_steps})
+        if record and res.trace is not None:
+            name = trace_filename(ttype, level)
+            save_trace(res.trace, Path(trace_dir) / name)
+            row["trace"] = name
+        rows.append(row)
+        if on_row is not None:
+            on_row(row)
     return rows
 
 
