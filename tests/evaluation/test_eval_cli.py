@@ -37,4 +37,11 @@ def test_eval_errors(smoke_run, tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["--robot", "go1", "--checkpoint", str(smoke_run / "policy"), "--planner", "mppi",
               "--episodes", "4096", "--mppi.num-samples", "100000", "--out", str(tmp_path / "o3")])
-    assert e.value.code == 2 and "GB" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "GB" in err and "--no-batch-cells" in err
+    with pytest.raises(SystemExit) as e:
+        main(["--robot", "go1", "--checkpoint", str(smoke_run / "policy"), "--planner", "mppi",
+              "--episodes", "4096", "--mppi.num-samples", "100000", "--no-batch-cells",
+              "--out", str(tmp_path / "o4")])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "GB" in err and "--no-batch-cells" not in err

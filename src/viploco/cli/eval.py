@@ -12,6 +12,11 @@ pass several results files to ``python -m viploco.evaluation.plots`` to overlay 
 ``DIR/com_prediction.png`` (Fig. 5 style, planner only) and, with ``--video``, an mp4 of one
 episode. Success = the base passes the tile's goal x (beyond its obstacles) before any failure
 termination within the episode (timeout before the goal = failure).
+
+By default every (terrain, level) cell runs in ONE compiled rollout of terrains x levels x
+episodes parallel envs (paper preset: 6 x 10 x 20 = 1200); ``--no-batch-cells`` runs one
+compilation per terrain and one rollout of ``--episodes`` envs per level instead (less
+memory, e.g. for a large planner; same tiles and first states).
 """
 
 from __future__ import annotations
@@ -56,6 +61,10 @@ class EvalArgs:
     video: bool = False
     """Also render one episode (env 0 of the first cell) to DIR/episode.mp4 (MuJoCo renderer;
     MUJOCO_GL=egl on GPU machines, MUJOCO_GL=osmesa on CPU with libosmesa6 installed)."""
+    batch_cells: bool = True
+    """Run every (terrain, level) cell in one rollout of terrains x levels x episodes parallel
+    envs (one compilation); --no-batch-cells: one compilation per terrain and one rollout of
+    --episodes envs per level (for planners whose memory does not fit the whole batch)."""
     seed: int = 0
     out: Path = Path("eval")
 
@@ -121,12 +130,17 @@ def run(args: EvalArgs) -> Path:
     bundle, trainer = load_policy(ckpt, robot=args.robot)
     env_cfg = dataclasses.replace(bundle.cfg.env, episode_length_s=episode_s)
     cfg = EvalConfig(terrains=terrains, levels=levels, episodes=episodes, seed=args.seed,
-                     env=env_cfg)
-    est_bytes = episodes * mppi.latent_samples * (mppi.num_samples + mppi.policy_samples + 2) \
+                     env=env_cfg, batch_cells=args.batch_cells)
+    parallel = len(terrains) * len(levels) * episodes if args.batch_cells else episodes
+    est_bytes = parallel * mppi.latent_samples * (mppi.num_samples + mppi.policy_samples + 2) \
         * mppi.horizon * (bundle.cfg.model.deter + bundle.cfg.model.stoch_flat) * 4 * 8
     if args.planner == "mppi" and est_bytes > 60e9:
-        raise ValueError(f"planner settings need about {est_bytes / 1e9:.0f} GB for {episodes} "
-                         "parallel episodes; lower --episodes or --mppi.num-samples")
+        batch = (f"{len(terrains)} terrains x {len(levels)} levels x {episodes} episodes in one "
+                 "rollout" if args.batch_cells else f"{episodes} episodes per rollout")
+        fix = "pass --no-batch-cells (one level at a time), or lower" if args.batch_cells \
+            else "lower"
+        raise ValueError(f"planner settings need about {est_bytes / 1e9:.0f} GB for {parallel} "
+                         f"parallel episodes ({batch}); {fix} --episodes or --mppi.num-samples")
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
 
