@@ -173,11 +173,22 @@ def test_batched_tiles_equal_per_cell_tiles(grid):
         _tiles_equal(res.trace.terrain, jax.tree.map(lambda x: x[0], ref))
 
 
+def test_single_type_grid_uses_that_types_builder_with_the_same_tiles(setup):
+    env, controller, _, _ = setup  # fixed-type (climb) env: generate without lax.switch
+    cells = [(TerrainType.CLIMB, lv) for lv in CFG.levels]
+    tiles = GridRunner(env, controller, len(cells), EPISODES).tiles(cells, CFG.seed)
+    per_cell = jax.jit(cell_tiles, static_argnums=(0, 3))
+    for c, (ttype, level) in enumerate(cells):
+        keys = split_cell_key(cell_key(CFG.seed, ttype, level), EPISODES)
+        ref = per_cell(int(ttype), level, keys.tile, env.terrain.cfg.tiles)
+        _tiles_equal(jax.tree.map(lambda x, c=c: x[c], tiles), ref)
+
+
 def test_evaluate_batched_rows_match_per_type_rows(setup, grid, tmp_path):
     env, controller, _, _ = setup
     mixed, _, _ = grid
     rows_grid = evaluate("go1", "scripted", "none", lambda e: controller, GRID,
-                         trace_dir=tmp_path / "grid", mixed_env=mixed)  # compiled by `grid`
+                         trace_dir=tmp_path / "grid", grid_env=mixed)  # compiled by `grid`
     rows_cell = evaluate("go1", "scripted", "none", lambda e: controller, CFG,
                          trace_dir=tmp_path / "cell", env_factory=lambda t: env)
     assert [(r["terrain"], r["level"]) for r in rows_grid] == [
@@ -192,13 +203,15 @@ def test_evaluate_batched_rows_match_per_type_rows(setup, grid, tmp_path):
 def test_batched_mode_rejects_mismatched_envs(setup, grid):
     env, controller, _, _ = setup
     mixed, _, _ = grid
-    with pytest.raises(ValueError, match="fixed tile type"):
-        evaluate("go1", "m", "none", lambda e: controller, GRID, mixed_env=env)
+    with pytest.raises(ValueError, match="fixed tile type CLIMB"):
+        evaluate("go1", "m", "none", lambda e: controller, GRID, grid_env=env)
+    with pytest.raises(ValueError, match="need a mixed env"):
+        GridRunner(env, controller, len(CELLS), EPISODES).tiles(CELLS, 0)
     with pytest.raises(ValueError, match="fixed_command"):
         evaluate("go1", "m", "none", lambda e: controller,
-                 dataclasses.replace(GRID, command_vx=0.3), mixed_env=mixed)
-    with pytest.raises(ValueError, match="mixed_env"):
-        evaluate("go1", "m", "none", lambda e: controller, GRID, mixed_env=mixed,
+                 dataclasses.replace(GRID, command_vx=0.3), grid_env=mixed)
+    with pytest.raises(ValueError, match="grid_env"):
+        evaluate("go1", "m", "none", lambda e: controller, GRID, grid_env=mixed,
                  env_factory=lambda t: env)
     with pytest.raises(ValueError, match="runs 4 cells"):
         GridRunner(mixed, controller, len(CELLS), EPISODES)(CELLS[:2], 0)

@@ -156,7 +156,7 @@ def run(args: EvalArgs) -> Path:
     rows = evaluate(args.robot, method, args.planner, factory, cfg, trace_dir=out / "traces",
                     on_row=on_row)
     meta = {"checkpoint": str(ckpt), "preset": args.preset, "mppi": dataclasses.asdict(mppi),
-            "episode_s": episode_s}
+            "episode_s": episode_s, "batch_cells": args.batch_cells}
     write_results(rows, out, meta)
     plot_success_return([out / "results.json"], out / "success_return.png",
                         title=f"{args.robot}: {method}, planner {args.planner}")

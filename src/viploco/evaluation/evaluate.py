@@ -7,11 +7,12 @@ that type and level. The tile and the reset key of env e of a cell come from the
 (:func:`cell_key`, :func:`split_cell_key`) only, so a cell's tiles and first states do not
 depend on which other cells run, nor on the mode:
 
-* **batched** (``EvalConfig.batch_cells``, default; :class:`GridRunner`): ONE env on the
-  mixed tile hooks and ONE compiled rollout of T x L x ``episodes`` parallel envs, every env
-  on its own cell's tile (6 x 10 x 20 = 1200 envs for the paper protocol: one compilation
-  and one rollout instead of 6 and 60 small ones). The controller acts on the whole batch;
-  one that draws random numbers (MPPI) draws other samples than per cell.
+* **batched** (``EvalConfig.batch_cells``, default; :class:`GridRunner`): ONE env (on the
+  mixed tile hooks; on the one type's hooks when every cell has the same type) and ONE
+  compiled rollout of T x L x ``episodes`` parallel envs, every env on its own cell's tile
+  (6 x 10 x 20 = 1200 envs for the paper protocol: one compilation and one rollout instead
+  of 6 and 60 small ones). The controller acts on the whole batch; one that draws random
+  numbers (MPPI, the internal model's latent samples) draws other samples than per cell.
 * **per type** (``batch_cells=False``; :class:`CellRunner`): one env (one compilation) per
   terrain type, one rollout of ``episodes`` envs per level; for planners whose memory does
   not fit the whole batch.
@@ -90,8 +91,8 @@ class EvalConfig:
     episodes: int = 20
     """Episodes (parallel envs) per (terrain, level) cell."""
     batch_cells: bool = True
-    """All T x L cells in one rollout of T x L x episodes parallel envs on one mixed-type env
-    (one compilation, one rollout); False = one env (one compilation) per terrain type and one
+    """All T x L cells in one rollout of T x L x episodes parallel envs on one env (mixed
+    tile hooks, or the type's when T = 1; one compilation, one rollout); False = one env (one compilation) per terrain type and one
     rollout of ``episodes`` envs per level, for planners whose memory does not fit the whole
     batch. Tiles and first states are the same in both modes (see :class:`GridRunner` for
     how the controller's random numbers differ)."""
@@ -425,6 +426,10 @@ class _Rollout:
         return (isinstance(other, _Rollout) and other.env is self.env
                 and other._identity() == self._identity())
 
+    def _rollout(self, *args: Any) -> tuple[EpisodeTally, dict[str, Any] | None]:
+        """The traced body of :func:`_run`: first states from ``args``, then :meth:`_scan`."""
+        raise NotImplementedError
+
     def _act(self, ctrl: Any, state: EnvState, key: jax.Array
              ) -> tuple[jax.Array, Any, dict[str, jax.Array]]:
         actions, ctrl, info = self.controller.act(ctrl, state, key)
@@ -498,7 +503,7 @@ class _Rollout:
 
 @functools.partial(jax.jit, static_argnums=0)
 def _run(runner: _Rollout, *args: Any) -> tuple[EpisodeTally, dict[str, Any] | None]:
-    return runner._rollout(*args)  # type: ignore[attr-defined]
+    return runner._rollout(*args)
 
 
 class CellRunner(_Rollout):
@@ -550,9 +555,12 @@ class GridRunner(_Rollout):
 
     ``runner(cells, seed)`` gives env ``c * episodes + e`` the tile and reset key that a
     :class:`CellRunner` gives env ``e`` of cell ``c`` (:func:`split_cell_key` of
-    :func:`cell_key`), so tiles and first states equal the per-cell ones. Types and levels are
-    traced: one compilation serves every grid of ``cells`` cells. The env may have any tile
-    hooks (``reset_with_terrain`` takes every type); build it with ``terrain='mixed'``.
+    :func:`cell_key`), so tiles and first states equal the per-cell ones. Levels (and types)
+    are traced: one compilation serves every grid of ``cells`` cells. The env: a mixed one
+    (``build_env(robot, terrain='mixed', curriculum=False)``, whose ``reset_with_terrain``
+    takes every type; tiles via ``generate``'s ``lax.switch``) for cells of several types, or
+    one of a fixed type for cells all of that type (only that type's tile builder is compiled,
+    at reset and in the env's per-step reset candidate: a smaller, faster program).
 
     The controller acts on the whole (cells * episodes) batch with ONE init key and ONE loop
     key (those of the first cell): a controller that draws random numbers (MPPI, the internal
@@ -569,6 +577,7 @@ class GridRunner(_Rollout):
                          record_index=tuple(c * episodes for c in range(cells)))
         self.cells = cells
         self.episodes = episodes
+        self.fixed_type = self.hooks.cfg.fixed_type  # every cell's type, or None: any types
 
     def _keys(self, keys: jax.Array) -> CellKeys:
         """(C, 2) cell keys -> their split keys, leaves (C, E, 2) / (C, 2)."""
@@ -576,7 +585,9 @@ class GridRunner(_Rollout):
 
     def _tiles(self, keys: CellKeys, types: jax.Array, levels: jax.Array) -> Terrain:
         """Tiles of every env, leaves (C, E, ...)."""
-        tiles = self.hooks.cfg.tiles
+        tiles, fixed = self.hooks.cfg.tiles, self.fixed_type
+        if fixed is not None:  # that type's builder only; the levels are traced
+            return jax.vmap(lambda lv, k: cell_tiles(int(fixed), lv, k, tiles))(levels, keys.tile)
         return jax.vmap(lambda t, lv, k: cell_tiles(t, lv, k, tiles))(types, levels, keys.tile)
 
     def _rollout(self, keys: jax.Array, types: jax.Array, levels: jax.Array
@@ -593,6 +604,11 @@ class GridRunner(_Rollout):
     def _args(self, cells: Sequence[Cell], seed: int) -> tuple[jax.Array, jax.Array, jax.Array]:
         if len(cells) != self.cells:
             raise ValueError(f"this runner runs {self.cells} cells, got {len(cells)}")
+        other = sorted({t.name for t, _ in cells if t != self.fixed_type})
+        if self.fixed_type is not None and other:
+            raise ValueError(f"this runner's env has the fixed tile type {self.fixed_type.name}; "
+                             f"cells of type {other} need a mixed env (build_env(robot, "
+                             "terrain='mixed', curriculum=False))")
         keys = jnp.stack([cell_key(seed, t, lv) for t, lv in cells])
         types = jnp.asarray([int(t) for t, _ in cells], jnp.int32)
         levels = jnp.asarray([int(lv) for _, lv in cells], jnp.int32)
@@ -653,12 +669,19 @@ def _check_env(env: LocomotionEnv, ttype: TerrainType, env_cfg: EnvConfig) -> No
     _check_command(env, f"env for {ttype.name}", env_cfg)
 
 
-def _check_mixed_env(env: LocomotionEnv, env_cfg: EnvConfig) -> None:
-    hooks = _tile_hooks(env)
-    if hooks.cfg.fixed_type is not None:
-        raise ValueError(f"mixed_env has the fixed tile type {hooks.cfg.fixed_type!r}; build it "
-                         "with build_env(robot, terrain='mixed', curriculum=False)")
-    _check_command(env, "mixed_env", env_cfg)
+def _grid_terrain(cfg: EvalConfig) -> str:
+    """``build_env`` terrain of the batched mode: the one type's name, else 'mixed'."""
+    types = set(cfg.terrains)
+    return next(iter(types)).name.lower() if len(types) == 1 else "mixed"
+
+
+def _check_grid_env(env: LocomotionEnv, cfg: EvalConfig) -> None:
+    fixed = _tile_hooks(env).cfg.fixed_type
+    if fixed is not None and set(cfg.terrains) != {fixed}:
+        raise ValueError(f"grid_env has the fixed tile type {fixed.name}; evaluating "
+                         f"{[t.name for t in cfg.terrains]} needs build_env(robot, "
+                         f"terrain={_grid_terrain(cfg)!r}, curriculum=False)")
+    _check_command(env, "grid_env", cfg.env_config())
 
 
 def trace_filename(terrain: TerrainType, level: int) -> str:
@@ -688,13 +711,12 @@ def _cell_results_per_type(robot: str, controller_factory: ControllerFactory, cf
 
 
 def _cell_results_batched(robot: str, controller_factory: ControllerFactory, cfg: EvalConfig,
-                          record: bool, mixed_env: LocomotionEnv | None
+                          record: bool, grid_env: LocomotionEnv | None
                           ) -> Iterator[tuple[Cell, CellResult, int]]:
     """The same as :func:`_cell_results_per_type`, from one rollout of every cell."""
-    env_cfg = cfg.env_config()
-    env = (mixed_env if mixed_env is not None else
-           build_env(robot, terrain="mixed", cfg=env_cfg, curriculum=False))
-    _check_mixed_env(env, env_cfg)
+    env = (grid_env if grid_env is not None else
+           build_env(robot, terrain=_grid_terrain(cfg), cfg=cfg.env_config(), curriculum=False))
+    _check_grid_env(env, cfg)
     cells = [(t, int(lv)) for t in cfg.terrains for lv in cfg.levels]
     runner = GridRunner(env, controller_factory(env), len(cells), cfg.episodes,
                         max_steps=cfg.max_steps, record=record)
@@ -706,7 +728,7 @@ def evaluate(robot: str, method: str, planner: str, controller_factory: Controll
              cfg: EvalConfig, *, trace_dir: Path | None = None,
              on_row: Callable[[dict[str, Any]], None] | None = None,
              env_factory: Callable[[TerrainType], LocomotionEnv] | None = None,
-             mixed_env: LocomotionEnv | None = None) -> list[dict[str, Any]]:
+             grid_env: LocomotionEnv | None = None) -> list[dict[str, Any]]:
     """Evaluate one controller on every (terrain, level) of ``cfg``; one row per cell.
 
     Rows have keys ``robot, method, planner, terrain, level, episodes, success_rate,
@@ -719,20 +741,20 @@ def evaluate(robot: str, method: str, planner: str, controller_factory: Controll
     batched mode all rows are ready after the one rollout).
 
     With ``cfg.batch_cells`` (default), every cell runs in one rollout (:class:`GridRunner`)
-    of ``mixed_env`` (default ``build_env(robot, terrain='mixed', cfg=cfg.env_config(),
-    curriculum=False)``; pass one to reuse its compilation; ``controller_factory`` is called
-    once, with it). ``env_factory`` selects the per-type mode (as ``batch_cells=False``):
+    of ``grid_env`` (default ``build_env(robot, terrain='mixed', cfg=cfg.env_config(),
+    curriculum=False)``, or ``terrain=<type>`` when ``cfg.terrains`` is one type; pass one to
+    reuse its compilation; ``controller_factory`` is called once, with it). ``env_factory`` selects the per-type mode (as ``batch_cells=False``):
     ``env_factory(terrain_type) -> env`` replaces the default ``build_env(robot,
     terrain=<type>, cfg=cfg.env_config(), curriculum=False)`` (custom tiles, or reusing an env
     whose rollout is already compiled); its env must be of that type and use the evaluation
     command.
     """
     batched = cfg.batch_cells and env_factory is None
-    if mixed_env is not None and not batched:
-        raise ValueError("mixed_env is the env of the batched mode; it cannot be combined with "
+    if grid_env is not None and not batched:
+        raise ValueError("grid_env is the env of the batched mode; it cannot be combined with "
                          "env_factory or EvalConfig.batch_cells=False")
     record = trace_dir is not None
-    results = (_cell_results_batched(robot, controller_factory, cfg, record, mixed_env)
+    results = (_cell_results_batched(robot, controller_factory, cfg, record, grid_env)
                if batched else
                _cell_results_per_type(robot, controller_factory, cfg, record, env_factory))
     rows: list[dict[str, Any]] = []
