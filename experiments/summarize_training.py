@@ -47,7 +47,7 @@ def summarize(run: Path) -> dict:
         return float("nan") if v is None else float(v)
 
     levels = {k.split("/", 1)[1]: (first(k), last(k)) for k in rows[-1]
-              if k.startswith("terrain/level_") and rows[-1][k] is not None}
+              if k.startswith("terrain/level_") and math.isfinite(last(k))}
     peak = [r.get("perf/peak_device_mem_gb") for r in rows if r.get("perf/peak_device_mem_gb")]
     return {
         "robot": robot, "envs": envs, "iterations": len(rows),

@@ -52,3 +52,20 @@ def test_expand_round_trip_error_is_within_half_a_step_per_column():
     np.testing.assert_allclose(np.asarray(back.ac_params["actor"]["kernel"]), a, rtol=1e-3,
                                atol=1e-3)
     assert jax.tree.structure(back.ac_params) == jax.tree.structure(b.ac_params)
+
+
+def test_builtin_go1_bundle_loads_and_is_compact():
+    """The shipped default of `viploco-eval --robot go1`: loadable, Go1, format 2, <= 20 MB."""
+    from importlib import resources
+    from pathlib import Path
+
+    from viploco.training.export import load_policy
+
+    path = Path(str(resources.files("viploco") / "assets" / "go1_policy"))
+    size = sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+    assert size <= 20 * 2**20, f"built-in bundle is {size / 2**20:.1f} MiB"
+    bundle, trainer = load_policy(path, robot="go1")
+    assert trainer.cfg.robot == "go1"
+    leaves = jax.tree.leaves(bundle.model_params) + jax.tree.leaves(bundle.ac_params)
+    assert leaves and all(np.all(np.isfinite(np.asarray(x))) for x in leaves)
+    assert all(x.dtype != jnp.int8 for x in leaves)  # expanded on load

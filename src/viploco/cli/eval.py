@@ -44,8 +44,9 @@ class EvalArgs:
     policy of the robot, if one is shipped."""
     planner: str = "none"
     """'none' (expert actor alone) or 'mppi' (constrained MPPI on the internal model)."""
-    terrain: str = "all"
-    """'all' (the paper's six: slope, stairs_up, climb, gap, crawl, tilt) or one type name."""
+    terrain: str | None = None
+    """'all' (the paper's six: slope, stairs_up, climb, gap, crawl, tilt) or one type name;
+    default per preset (smoke: slope, paper: all)."""
     levels: str | None = None
     """Levels as '0-9' or '0,3,5'; default per preset (smoke: 0, paper: 0-9)."""
     episodes: int | None = None
@@ -112,8 +113,10 @@ def run(args: EvalArgs) -> Path:
     if args.preset not in ("smoke", "paper"):
         raise ValueError(f"unknown --preset {args.preset!r}; choose 'smoke' or 'paper'")
     smoke = args.preset == "smoke"
-    if args.terrain == "all":
+    if args.terrain is None:
         terrains = (parse_terrain("slope"),) if smoke else DEFAULT_TERRAINS
+    elif args.terrain == "all":
+        terrains = DEFAULT_TERRAINS
     else:
         t = parse_terrain(args.terrain)
         if t is None:
