@@ -45,3 +45,16 @@ def test_eval_errors(smoke_run, tmp_path, capsys):
               "--out", str(tmp_path / "o4")])
     err = capsys.readouterr().err
     assert e.value.code == 2 and "GB" in err and "--no-batch-cells" not in err
+
+
+def test_terrain_option_defaults_per_preset_and_all_means_all():
+    from viploco.cli.eval import resolve_terrains
+    from viploco.evaluation.evaluate import DEFAULT_TERRAINS
+    from viploco.terrain.types import TerrainType
+
+    assert resolve_terrains(None, smoke=True) == (TerrainType.SLOPE,)
+    assert resolve_terrains(None, smoke=False) == DEFAULT_TERRAINS
+    assert resolve_terrains("all", smoke=True) == DEFAULT_TERRAINS   # explicit: not narrowed
+    assert resolve_terrains("gap", smoke=True) == (TerrainType.GAP,)
+    with pytest.raises(ValueError, match="unknown terrain"):
+        resolve_terrains("lava", smoke=True)

@@ -25,6 +25,7 @@ import dataclasses
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 import tyro
 
@@ -99,9 +100,20 @@ def default_checkpoint(robot: str) -> Path:
     return path
 
 
-def run(args: EvalArgs) -> Path:
+def resolve_terrains(name: str | None, smoke: bool) -> tuple[Any, ...]:
+    """--terrain: None -> the preset's default (smoke: slope; paper: the six); 'all' (or
+    'mixed') -> the paper's six; a type name -> that type."""
     from viploco.env.factory import parse_terrain
-    from viploco.evaluation.evaluate import DEFAULT_TERRAINS, EvalConfig, evaluate, write_results
+    from viploco.evaluation.evaluate import DEFAULT_TERRAINS
+
+    if name is None:
+        return (parse_terrain("slope"),) if smoke else DEFAULT_TERRAINS
+    t = parse_terrain(name)
+    return DEFAULT_TERRAINS if t is None else (t,)
+
+
+def run(args: EvalArgs) -> Path:
+    from viploco.evaluation.evaluate import EvalConfig, evaluate, write_results
     from viploco.evaluation.plots import plot_com_prediction, plot_success_return
     from viploco.evaluation.policies import make_controller
     from viploco.robots.spec import load_spec
@@ -113,16 +125,7 @@ def run(args: EvalArgs) -> Path:
     if args.preset not in ("smoke", "paper"):
         raise ValueError(f"unknown --preset {args.preset!r}; choose 'smoke' or 'paper'")
     smoke = args.preset == "smoke"
-    if args.terrain is None:
-        terrains = (parse_terrain("slope"),) if smoke else DEFAULT_TERRAINS
-    elif args.terrain == "all":
-        terrains = DEFAULT_TERRAINS
-    else:
-        t = parse_terrain(args.terrain)
-        if t is None:
-            terrains = DEFAULT_TERRAINS
-        else:
-            terrains = (t,)
+    terrains = resolve_terrains(args.terrain, smoke)
     levels = _levels(args.levels) if args.levels else ((0,) if smoke else tuple(range(10)))
     episodes = args.episodes if args.episodes is not None else (2 if smoke else 20)
     episode_s = args.episode_s if args.episode_s is not None else (4.0 if smoke else 20.0)
