@@ -3,7 +3,8 @@
 # else use the bundle carried back from call A; then evaluate with and without the planner
 # on the paper protocol (6 terrains x levels 0-9 x 20 episodes).
 # Env: TRAIN_S (seconds of extra training, 0 = none), EVAL_EXTRA (extra viploco-eval flags
-# for the mppi run), POLICY (bundle path when not warm).
+# for the mppi run), POLICY (bundle path when not warm; on a fresh machine e.g.
+# POLICY=src/viploco/assets/go1_policy, the built-in H100-trained bundle).
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
 export JAX_COMPILATION_CACHE_DIR=/tmp/jaxcache
