@@ -29,6 +29,7 @@ from typing import Any
 
 import tyro
 
+from viploco.evaluation.policies import PlanApplication
 from viploco.planning.mppi import MPPIConfig
 
 DEFAULT_POLICIES = {"go1": "go1_policy"}
@@ -57,6 +58,10 @@ class EvalArgs:
     paper: six terrains, levels 0-9, 20 episodes, the paper's MPPI settings."""
     episode_s: float | None = None
     """Episode length [s]; default per preset (smoke: 4, paper: 20)."""
+    plan_application: PlanApplication = PlanApplication.RESIDUAL
+    """With --planner mppi: 'residual' (the expert actor acts at 50 Hz, shifted by the plan's
+    first action minus the model policy's; see viploco.evaluation.policies) or 'direct' (the
+    plan's first action itself, held for the 0.1 s model step)."""
     mppi: MPPIConfig = MPPIConfig()
     """Planner settings. Left at these defaults, the smoke preset swaps in a small planner
     (M 32, N 2, M_pi 4, K 8); any change here is used as given."""
@@ -151,7 +156,7 @@ def run(args: EvalArgs) -> Path:
     out.mkdir(parents=True, exist_ok=True)
 
     def factory(env):
-        return make_controller(bundle, trainer, args.planner, mppi)
+        return make_controller(bundle, trainer, args.planner, mppi, args.plan_application)
 
     def on_row(row):
         print(f"{row['terrain']:>12s} level {row['level']}: success {row['success_rate']:.2f} "
@@ -159,13 +164,17 @@ def run(args: EvalArgs) -> Path:
 
     method = f"vip-loco ({bundle.cfg.model.objective.value})" if bundle.model_params is not None \
         else "ppo (blind)"
-    rows = evaluate(args.robot, method, args.planner, factory, cfg, trace_dir=out / "traces",
+    label = args.planner
+    if args.planner == "mppi" and args.plan_application != PlanApplication.RESIDUAL:
+        label = f"mppi-{args.plan_application.value}"
+    rows = evaluate(args.robot, method, label, factory, cfg, trace_dir=out / "traces",
                     on_row=on_row)
     meta = {"checkpoint": str(ckpt), "preset": args.preset, "mppi": dataclasses.asdict(mppi),
-            "episode_s": episode_s, "batch_cells": args.batch_cells}
+            "episode_s": episode_s, "batch_cells": args.batch_cells,
+            "plan_application": args.plan_application.value}
     write_results(rows, out, meta)
     plot_success_return([out / "results.json"], out / "success_return.png",
-                        title=f"{args.robot}: {method}, planner {args.planner}")
+                        title=f"{args.robot}: {method}, planner {label}")
     trace = out / "traces" / rows[0]["trace"] if rows and "trace" in rows[0] else None
     if trace is not None and args.planner == "mppi":
         plot_com_prediction(trace, out / "com_prediction.png")

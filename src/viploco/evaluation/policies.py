@@ -6,14 +6,32 @@ between, and a restart (``is_first``) for envs that were just reset.
 
 * ``planner = none``: the expert actor's mean action at every policy step (50 Hz).
 * ``planner = mppi``: at every model step, constrained MPPI (Alg. 2) from the posterior model
-  state; its first action is held for the ``model_decimation`` policy steps of that model
-  step (re-planning at 10 Hz, the rate the model state advances; see
-  ``viploco.planning.mppi``). ``info['predicted_com']`` carries the plan's predicted
-  kinodynamic states (H + 1, dx), for the Fig-5-style plot.
+  state (re-planning at 10 Hz, the rate the model state advances; see
+  ``viploco.planning.mppi``). How its first action a_0 is applied during the
+  ``model_decimation`` policy steps of that model step is :class:`PlanApplication`:
+
+  - ``RESIDUAL`` (default): a_t = expert(o_t) + (a_0 − μ_RL[0]), i.e. the expert actor keeps
+    acting closed-loop at 50 Hz and the planner shifts it by how far its optimised first
+    action moved from the model policy's own first action. With M = 0, M_π = 1 and one
+    elite the offset is 0 and the controller is the expert actor exactly.
+  - ``DIRECT``: a_0 itself, held for the model step (the planner drives the robot alone).
+
+  Why the default is RESIDUAL: the planner's policy prior is the internal policy π_φ, which
+  sees the model state only (no proprioception since the last model step). Held open-loop
+  for 0.1 s, π_φ's action (M = 0) or the MPPI optimum does not walk: on the CPU reduced
+  protocol (experiments/results/cpu_go1_eval_reduced) DIRECT scored mean return 1.5 against
+  9.1 for the expert alone, and DIRECT with M = 0 was as bad, so the loss comes from the
+  open-loop prior, not from the search. The paper applies the planned action directly at
+  40–50 Hz; that needs the planner inside the 20 ms step (10.6 ms on the H100 today) and a
+  planner that reads the current proprioception.
+
+``info['predicted_com']`` carries the plan's predicted kinodynamic states (H + 1, dx), for
+the Fig-5-style plot.
 """
 
 from __future__ import annotations
 
+import enum
 from typing import Any
 
 import jax
@@ -37,18 +55,30 @@ class _State:
     is_first: jax.Array
     feature: jax.Array
     held_action: jax.Array
+    """(B, na) DIRECT: the plan's first action; RESIDUAL: its offset from μ_RL[0]."""
     plan: Any
     predicted: jax.Array
 
 
+class PlanApplication(enum.Enum):
+    """How the planner's first action is applied between model steps (module docstring)."""
+
+    RESIDUAL = "residual"
+    DIRECT = "direct"
+
+
 def make_controller(bundle: PolicyBundle, trainer: Any, planner: str,
-                    mppi: MPPIConfig | None = None) -> Controller:
+                    mppi: MPPIConfig | None = None,
+                    application: PlanApplication = PlanApplication.RESIDUAL) -> Controller:
     """Controller for ``bundle`` (``trainer`` supplies the env sizes and helpers)."""
     if planner not in ("none", "mppi"):
         raise ValueError(f"unknown planner {planner!r}; choose 'none' or 'mppi'")
     if planner == "mppi" and bundle.model_params is None:
         raise ValueError("this policy has no internal model (trained with --train.feature "
                          "none): the planner needs one; use --planner none")
+    if not isinstance(application, PlanApplication):
+        raise TypeError(f"application must be a PlanApplication, got {application!r}")
+    direct = application == PlanApplication.DIRECT
     env = trainer.env
     decim = env.cfg.model_decimation
     mppi = mppi if mppi is not None else MPPIConfig()
@@ -87,7 +117,8 @@ def make_controller(bundle: PolicyBundle, trainer: Any, planner: str,
                              init_plan_state(mppi, na)))
             act, ps, info = jax.vmap(plan, in_axes=(None, 0, 0, 0, None, None, None))(
                 mparams, ps, y, jax.random.split(k_plan, B), pm, limits, mppi)
-            s = s.replace(plan=ps, held_action=act, predicted=info["plan_x"])
+            held = act if direct else act - info["policy_mean_first"]
+            s = s.replace(plan=ps, held_action=held, predicted=info["plan_x"])
         return s
 
     def act(s: _State, env_state: Any, key: jax.Array):
@@ -101,9 +132,13 @@ def make_controller(bundle: PolicyBundle, trainer: Any, planner: str,
         s = jax.lax.cond(tick, lambda: model_tick(s, env_state, k_tick), lambda: s)
         pobs = trainer.policy_obs(norm, env_state, s.feature)
         expert = actor_dist(params, pobs).mean()
-        a = s.held_action if planner == "mppi" else expert
+        if planner == "mppi":
+            a = s.held_action if direct else expert + s.held_action
+        else:
+            a = expert
         prev = jnp.where(tick, a, s.prev_action)
         s = s.replace(t=s.t + 1, prev_action=prev)
         return a, s, {PREDICTED_COM: s.predicted}
 
-    return Controller(init=init, act=act, name=f"vip-loco/{planner}", prediction_stride=decim)
+    name = f"vip-loco/{planner}" + (f"/{application.value}" if planner == "mppi" else "")
+    return Controller(init=init, act=act, name=name, prediction_stride=decim)

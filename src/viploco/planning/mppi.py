@@ -385,7 +385,8 @@ def plan(params: Params, plan_state: PlanState, y0: ModelState, key: jax.Array,
         violation is 0 whenever some candidate was feasible), and per iteration
         ``num_feasible_per_iter`` / ``elite_violation_per_iter`` (N,) ((1,) when M = 0),
         ``policy_return_mean`` / ``policy_return_max`` over the policy trajectories,
-        ``std_first`` (na,) σ of the first planned action.
+        ``std_first`` (na,) σ of the first planned action, ``policy_mean_first`` (na,) the
+        mean first action of the policy trajectories (μ_RL[0]).
     """
     h, na = cfg.horizon, limits.action_low.shape[0]
     if plan_state.mean.shape != (h, na):
@@ -478,7 +479,8 @@ def plan(params: Params, plan_state: PlanState, y0: ModelState, key: jax.Array,
         elite_violation=last["elite_v"], num_feasible_per_iter=per_iter["n_feas"],
         elite_violation_per_iter=per_iter["elite_v"],
         policy_return_mean=fixed_r[:cfg.policy_samples].mean(),
-        policy_return_max=fixed_r[:cfg.policy_samples].max(), std_first=sd[0])
+        policy_return_max=fixed_r[:cfg.policy_samples].max(), std_first=sd[0],
+        policy_mean_first=mu_rl[0])
     new_state = PlanState(mean=mu, std=sd, has_prev=jnp.array(True))
     return action, new_state, info
 
