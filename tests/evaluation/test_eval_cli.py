@@ -58,3 +58,14 @@ def test_terrain_option_defaults_per_preset_and_all_means_all():
     assert resolve_terrains("gap", smoke=True) == (TerrainType.GAP,)
     with pytest.raises(ValueError, match="unknown terrain"):
         resolve_terrains("lava", smoke=True)
+
+
+def test_plan_application_option_takes_the_documented_lowercase_values():
+    import tyro
+
+    from viploco.cli.eval import EvalArgs
+    from viploco.planning.application import PlanApplication
+
+    assert tyro.cli(EvalArgs, args=[]).plan_application == PlanApplication.RESIDUAL
+    parsed = tyro.cli(EvalArgs, args=["--plan-application", "direct"])
+    assert parsed.plan_application == PlanApplication.DIRECT

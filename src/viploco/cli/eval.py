@@ -25,11 +25,11 @@ import dataclasses
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import tyro
 
-from viploco.evaluation.policies import PlanApplication
+from viploco.planning.application import PlanApplication
 from viploco.planning.mppi import MPPIConfig
 
 DEFAULT_POLICIES = {"go1": "go1_policy"}
@@ -58,7 +58,8 @@ class EvalArgs:
     paper: six terrains, levels 0-9, 20 episodes, the paper's MPPI settings."""
     episode_s: float | None = None
     """Episode length [s]; default per preset (smoke: 4, paper: 20)."""
-    plan_application: PlanApplication = PlanApplication.RESIDUAL
+    plan_application: Annotated[PlanApplication, tyro.conf.EnumChoicesFromValues] = (
+        PlanApplication.RESIDUAL)
     """With --planner mppi: 'residual' (the expert actor acts at 50 Hz, shifted by the plan's
     first action minus the model policy's; see viploco.evaluation.policies) or 'direct' (the
     plan's first action itself, held for the 0.1 s model step)."""

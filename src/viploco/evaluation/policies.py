@@ -33,7 +33,6 @@ the Fig-5-style plot.
 
 from __future__ import annotations
 
-import enum
 from typing import Any
 
 import jax
@@ -42,10 +41,13 @@ from flax import struct
 
 from viploco import model as im
 from viploco.evaluation.controller import PREDICTED_COM, Controller
+from viploco.planning.application import PlanApplication
 from viploco.planning.model_adapter import internal_model_planner, robot_limits
 from viploco.planning.mppi import MPPIConfig, init_plan_state, plan
 from viploco.training.export import PolicyBundle
 from viploco.training.networks import actor_dist
+
+__all__ = ["PlanApplication", "make_controller"]
 
 
 @struct.dataclass
@@ -60,13 +62,6 @@ class _State:
     """(B, na) DIRECT: the plan's first action; RESIDUAL: its offset from μ_RL[0]."""
     plan: Any
     predicted: jax.Array
-
-
-class PlanApplication(enum.Enum):
-    """How the planner's first action is applied between model steps (module docstring)."""
-
-    RESIDUAL = "residual"
-    DIRECT = "direct"
 
 
 def make_controller(bundle: PolicyBundle, trainer: Any, planner: str,
