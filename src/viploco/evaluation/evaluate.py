@@ -92,9 +92,9 @@ class EvalConfig:
     """Episodes (parallel envs) per (terrain, level) cell."""
     batch_cells: bool = True
     """All T x L cells in one rollout of T x L x episodes parallel envs on one env (mixed
-    tile hooks, or the type's when T = 1; one compilation, one rollout); False = one env (one compilation) per terrain type and one
-    rollout of ``episodes`` envs per level, for planners whose memory does not fit the whole
-    batch. Tiles and first states are the same in both modes (see :class:`GridRunner` for
+    tile hooks, or the type's when T = 1; one compilation, one rollout); False = one env
+    (one compilation) per terrain type and one rollout of ``episodes`` envs per level, for
+    planners whose memory does not fit the whole batch. Tiles and first states are the same in both modes (see :class:`GridRunner` for
     how the controller's random numbers differ)."""
     command_vx: float = 0.6
     """Fixed forward command [m/s] (yaw: heading mode towards 0 on tiles)."""
@@ -743,7 +743,8 @@ def evaluate(robot: str, method: str, planner: str, controller_factory: Controll
     With ``cfg.batch_cells`` (default), every cell runs in one rollout (:class:`GridRunner`)
     of ``grid_env`` (default ``build_env(robot, terrain='mixed', cfg=cfg.env_config(),
     curriculum=False)``, or ``terrain=<type>`` when ``cfg.terrains`` is one type; pass one to
-    reuse its compilation; ``controller_factory`` is called once, with it). ``env_factory`` selects the per-type mode (as ``batch_cells=False``):
+    reuse its compilation; ``controller_factory`` is called once, with it).
+    ``env_factory`` selects the per-type mode (as ``batch_cells=False``):
     ``env_factory(terrain_type) -> env`` replaces the default ``build_env(robot,
     terrain=<type>, cfg=cfg.env_config(), curriculum=False)`` (custom tiles, or reusing an env
     whose rollout is already compiled); its env must be of that type and use the evaluation
