@@ -94,8 +94,9 @@ class EvalConfig:
     """All T x L cells in one rollout of T x L x episodes parallel envs on one env (mixed
     tile hooks, or the type's when T = 1; one compilation, one rollout); False = one env
     (one compilation) per terrain type and one rollout of ``episodes`` envs per level, for
-    planners whose memory does not fit the whole batch. Tiles and first states are the same in both modes (see :class:`GridRunner` for
-    how the controller's random numbers differ)."""
+    planners whose memory does not fit the whole batch. Tiles and first states are the same
+    in both modes (see :class:`GridRunner` for how the controller's random numbers
+    differ)."""
     command_vx: float = 0.6
     """Fixed forward command [m/s] (yaw: heading mode towards 0 on tiles)."""
     seed: int = 0
