@@ -18,7 +18,7 @@ def ctx(**kw):
         last_qvel=jnp.zeros(nj), q_offset=jnp.zeros(nj), action=jnp.zeros(nj),
         last_action=jnp.zeros(nj), leg_mask=jnp.ones(nj), wheel_mask=jnp.zeros(nj),
         feet_air_time=jnp.zeros(nf), first_contact=jnp.zeros(nf, bool),
-        foot_force=jnp.zeros((nf, 3)), penalty_force=jnp.zeros(4),
+        foot_force=jnp.zeros((nf, 3)), penalty_contact=jnp.zeros(4, bool),
         feet_on_edge=jnp.zeros(nf, bool), constraint_active=jnp.ones((), bool),
         cheat_active=jnp.ones((), bool), terminated=jnp.zeros((), bool), dt=0.02)
     base.update(kw)
@@ -74,7 +74,7 @@ def test_constraint_terms():
     f = jnp.array([[5.0, 0.0, 1.0], [0.0, 0.0, 10.0]])  # foot 0 stumbles (5 > 4*1)
     assert float(R.feet_stumble(ctx(foot_force=f), CFG)) == 1.0
     assert float(R.feet_stumble(ctx(foot_force=f, constraint_active=jnp.zeros((), bool)), CFG)) == 0.0
-    assert float(R.collision(ctx(penalty_force=jnp.array([0.0, 0.2, 0.05, 3.0])), CFG)) == 2.0
+    assert float(R.collision(ctx(penalty_contact=jnp.array([False, True, False, True])), CFG)) == 2.0
     assert float(R.feet_edge(ctx(feet_on_edge=jnp.array([True, True])), CFG)) == 2.0
     assert float(R.cheat(ctx(heading=jnp.array(1.2)), CFG)) == 1.0
     assert float(R.cheat(ctx(heading=jnp.array(0.8)), CFG)) == 0.0

@@ -23,6 +23,9 @@ def test_eval_smoke_with_planner(smoke_run, tmp_path):
     assert (out / "results.csv").stat().st_size > 0
     assert (out / "success_return.png").stat().st_size > 0
     assert (out / "com_prediction.png").stat().st_size > 0
+    # Evaluation physics: every body collides in the solver (--full-contacts default).
+    physics = data["metadata"]["physics"]
+    assert physics["collide_penalty_bodies"] and physics["collide_termination_bodies"]
 
 
 def test_eval_errors(smoke_run, tmp_path, capsys):

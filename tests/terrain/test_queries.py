@@ -76,3 +76,21 @@ def test_inside_any_box(stairs):
                      [0.0, 0.0, -100.0]])  # the last one is at a parked slot: inactive
     assert queries.inside_any_box(stairs, pts).tolist() == [True, False, True, False, False]
     assert queries.inside_any_box(stairs, jnp.zeros((3, 2, 3))).shape == (3, 2)
+
+
+def test_touches_ground_and_grown_box(ramp):
+    """Spheres of radius 0.05: just inside / just outside the ground and the flat block."""
+    terrain, _ = ramp
+    r = 0.05
+    pts = jnp.array([
+        [3.0, 0.0, -1.0 + r - 1e-3],   # ground at -1: touching
+        [3.0, 0.0, -1.0 + r + 1e-3],   # just above
+        [5.0, 0.0, 0.5 + r - 1e-3],    # block top at 0.5: touching
+        [5.0, 0.0, 0.5 + r + 1e-3],    # just above the block
+        [5.5 + r - 1e-3, 0.0, 0.25],   # beside the block's +x face, within r
+        [5.5 + r + 1e-3, 0.0, 0.25],   # beside, beyond r
+    ])
+    hit = queries.touches(terrain, pts, jnp.full((6,), r))
+    assert np.asarray(hit).tolist() == [True, False, True, False, True, False]
+    # Leading shape kept; radius broadcasts.
+    assert queries.touches(terrain, jnp.zeros((2, 3, 3)), jnp.zeros((2, 1))).shape == (2, 3)

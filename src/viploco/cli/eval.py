@@ -73,6 +73,10 @@ class EvalArgs:
     """Run every (terrain, level) cell in one rollout of terrains x levels x episodes parallel
     envs (one compilation); --no-batch-cells: one compilation per terrain and one rollout of
     --episodes envs per level (for planners whose memory does not fit the whole batch)."""
+    full_contacts: bool = True
+    """Evaluate with every collision body (legs, trunk) colliding in the solver, whatever the
+    policy was trained with (training may detect those contacts geometrically for speed:
+    PhysicsConfig.collide_*_bodies); --no-full-contacts keeps the training physics."""
     seed: int = 0
     out: Path = Path("eval")
 
@@ -141,11 +145,16 @@ def run(args: EvalArgs) -> Path:
     ckpt = args.checkpoint if args.checkpoint is not None else default_checkpoint(args.robot)
     bundle, trainer = load_policy(ckpt, robot=args.robot)
     env_cfg = dataclasses.replace(bundle.cfg.env, episode_length_s=episode_s)
+    if args.full_contacts:
+        env_cfg = dataclasses.replace(env_cfg, physics=dataclasses.replace(
+            env_cfg.physics, collide_penalty_bodies=True, collide_termination_bodies=True))
     cfg = EvalConfig(terrains=terrains, levels=levels, episodes=episodes, seed=args.seed,
                      env=env_cfg, batch_cells=args.batch_cells)
     parallel = len(terrains) * len(levels) * episodes if args.batch_cells else episodes
+    # Candidates' model states are live one horizon step at a time (a forward scan keeps only
+    # its carry): candidates x (deter + stoch) floats x ~8 for the GRU/head intermediates.
     est_bytes = parallel * mppi.latent_samples * (mppi.num_samples + mppi.policy_samples + 2) \
-        * mppi.horizon * (bundle.cfg.model.deter + bundle.cfg.model.stoch_flat) * 4 * 8
+        * (bundle.cfg.model.deter + bundle.cfg.model.stoch_flat) * 4 * 8
     if args.planner == "mppi" and est_bytes > 60e9:
         batch = (f"{len(terrains)} terrains x {len(levels)} levels x {episodes} episodes in one "
                  "rollout" if args.batch_cells else f"{episodes} episodes per rollout")
@@ -172,7 +181,8 @@ def run(args: EvalArgs) -> Path:
                     on_row=on_row)
     meta = {"checkpoint": str(ckpt), "preset": args.preset, "mppi": dataclasses.asdict(mppi),
             "episode_s": episode_s, "batch_cells": args.batch_cells,
-            "plan_application": args.plan_application.value}
+            "plan_application": args.plan_application.value,
+            "physics": dataclasses.asdict(env_cfg.physics)}
     write_results(rows, out, meta)
     plot_success_return([out / "results.json"], out / "success_return.png",
                         title=f"{args.robot}: {method}, planner {label}")

@@ -20,6 +20,7 @@ from mujoco import mjx
 
 from viploco.env import observations as obs_lib
 from viploco.env import physics as ph
+from viploco.env import proximity
 from viploco.env.config import EnvConfig
 from viploco.env.randomization import apply_domain, sample_domain
 from viploco.env.rewards import RewardContext, check_scales, compute_reward
@@ -84,6 +85,11 @@ class LocomotionEnv:
         )
         self.num_feet = len(ix.foot_geoms)
         self.num_penalty = len(s.penalty_bodies)
+        # Bodies the solver does not collide get a geometric contact test (env/proximity.py).
+        self._pen_probe = (None if physics.collide_penalty_bodies else proximity.build_probe(
+            self.mj_model, ix.penalty_geoms, ix.penalty_geom_body, self.num_penalty))
+        self._term_probe = (None if physics.collide_termination_bodies else proximity.build_probe(
+            self.mj_model, ix.termination_geoms, np.zeros(len(ix.termination_geoms), np.int64), 1))
         self.episode_steps = cfg.episode_steps
         self.push_steps = max(1, int(round(cfg.randomization.push_interval_s / physics.policy_dt)))
         self.resample_steps = max(1, int(round(s.commands.resample_s / physics.policy_dt)))
@@ -211,13 +217,7 @@ class LocomotionEnv:
         forces = ph.contact_forces_world(data)  # decoded once, shared by the three queries
         foot_f = ph.forces_on(data, forces, c.foot_geoms, c.foot_owner, self.num_feet,
                               c.terrain_geoms)
-        pen_f = (jnp.linalg.norm(ph.forces_on(data, forces, c.penalty_geoms, c.penalty_owner,
-                                              self.num_penalty, c.terrain_geoms), axis=-1)
-                 if self.num_penalty and len(self.index.penalty_geoms)
-                 else jnp.zeros(self.num_penalty))
-        term_f = (jnp.linalg.norm(ph.forces_on(data, forces, c.term_geoms, c.term_owner, 1,
-                                               c.terrain_geoms))
-                  if len(self.index.termination_geoms) else jnp.zeros(()))
+        pen_contact, term_contact = self._body_contacts(data, forces, info.terrain)
         contact = jnp.linalg.norm(foot_f, axis=-1) > cfg.rewards.contact_threshold
         contact_filt = contact | info.last_contact
         first_contact = (info.feet_air_time > 0) & contact_filt
@@ -237,7 +237,7 @@ class LocomotionEnv:
         level = self.terrain.level(info.terrain)
         lagging = ((command[0] > 0) & (lin_vel[0] - command[0] < -t.lag_velocity)) | (
             (command[0] < 0) & (lin_vel[0] - command[0] > t.lag_velocity))
-        terminated = ((term_f > t.contact_force) | (gravity[2] > 0)
+        terminated = (term_contact | (gravity[2] > 0)
                       | (qvel[2] < t.min_vertical_velocity)
                       | (lagging & (level >= t.lag_min_level))
                       | ~jnp.all(jnp.isfinite(qpos)))
@@ -251,7 +251,7 @@ class LocomotionEnv:
             qvel=qd, last_qvel=info.last_qvel, q_offset=(q - c.q0) * c.leg_mask, action=action,
             last_action=info.last_action, leg_mask=c.leg_mask, wheel_mask=c.wheel_mask,
             feet_air_time=air_time, first_contact=first_contact, foot_force=foot_f,
-            penalty_force=pen_f,
+            penalty_contact=pen_contact,
             feet_on_edge=self.terrain.feet_on_edge(info.terrain, feet_pos) & contact,
             constraint_active=self.terrain.constraint_active(info.terrain,
                                                              cfg.rewards.constraint_min_level),
@@ -292,21 +292,50 @@ class LocomotionEnv:
         info = jax.tree.map(pick, r_info, info)
         zf = lambda x: jnp.where(done, jnp.zeros_like(x), x)  # noqa: E731
         obs = self._observe(data, info, refresh_depth=refresh_depth, foot_force=zf(foot_f),
-                            contact=zf(contact), penalty_force=zf(pen_f))
+                            contact=zf(contact), penalty_contact=zf(pen_contact))
         info = info.replace(history=obs.history, depth=obs.depth)
         return EnvState(data=data, obs=obs, reward=reward, done=done, terminated=terminated,
                         truncated=truncated, info=info, metrics=metrics)
 
+    def _body_contacts(self, data: mjx.Data, forces: jax.Array,
+                       terrain: Any) -> tuple[jax.Array, jax.Array]:
+        """(npen,) bool penalty-body contacts and () bool termination contact, from contact
+        forces (bodies the solver collides) or geometry (``collide_*_bodies`` off)."""
+        c, cfg = self.c, self.cfg
+
+        def geometric(probe: proximity.GeomProbe) -> jax.Array:
+            pts = proximity.world_points(probe, data.geom_xpos, data.geom_xmat)
+            hit = self.terrain.touches(terrain, pts, jnp.asarray(probe.radius)[:, None])
+            return proximity.per_owner(probe, jnp.any(hit, axis=-1))
+
+        if not self.num_penalty or not len(self.index.penalty_geoms):
+            pen = jnp.zeros(self.num_penalty, bool)
+        elif self._pen_probe is not None:
+            pen = geometric(self._pen_probe)
+        else:
+            pen = jnp.linalg.norm(ph.forces_on(data, forces, c.penalty_geoms, c.penalty_owner,
+                                               self.num_penalty, c.terrain_geoms),
+                                  axis=-1) > cfg.rewards.collision_threshold
+        if not len(self.index.termination_geoms):
+            term = jnp.zeros((), bool)
+        elif self._term_probe is not None:
+            term = geometric(self._term_probe)[0]
+        else:
+            term = jnp.linalg.norm(ph.forces_on(data, forces, c.term_geoms, c.term_owner, 1,
+                                                c.terrain_geoms)) > cfg.termination.contact_force
+        return pen, term
+
     # ------------------------------------------------------------------ observations
     def _observe(self, data: mjx.Data, info: EnvInfo, refresh_depth: jax.Array | bool,
                  foot_force: jax.Array | None = None, contact: jax.Array | None = None,
-                 penalty_force: jax.Array | None = None) -> Observation:
+                 penalty_contact: jax.Array | None = None) -> Observation:
         """Observation from qpos/qvel (valid right after a reset, before any forward pass)."""
         cfg, s, c = self.cfg, self.spec, self.c
         nf = self.num_feet
         foot_force = jnp.zeros((nf, 3)) if foot_force is None else foot_force
         contact = jnp.zeros(nf, bool) if contact is None else contact
-        penalty_force = jnp.zeros(self.num_penalty) if penalty_force is None else penalty_force
+        penalty_contact = (jnp.zeros(self.num_penalty, bool) if penalty_contact is None
+                           else penalty_contact)
         qpos, qvel = data.qpos, data.qvel
         rot = quat_to_rot(qpos[3:7])
         q, qd = qpos[c.qpos_joint], qvel[c.qvel_joint]
@@ -316,7 +345,7 @@ class LocomotionEnv:
         history = jnp.concatenate([info.history[1:], proprio[None]], axis=0)
         privileged = obs_lib.privileged(
             lin_vel=rot.T @ qvel[0:3], foot_force=foot_force, contact=contact,
-            penalty_contact=penalty_force > cfg.rewards.collision_threshold, domain=info.domain,
+            penalty_contact=penalty_contact, domain=info.domain,
             base_body=self.index.base_body, cfg=cfg)
         rpy = ph.quat_to_rpy(qpos[3:7])
         com_state = jnp.concatenate([qpos[0:3], rpy, qvel[0:3], qvel[3:6], q, qd])

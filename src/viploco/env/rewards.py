@@ -50,8 +50,10 @@ class RewardContext:
     """(nf,) bool, foot touched down at this step."""
     foot_force: jax.Array
     """(nf, 3) world-frame contact force on each foot [N]."""
-    penalty_force: jax.Array
-    """(npen,) contact force magnitude on each penalty body [N]."""
+    penalty_contact: jax.Array
+    """(npen,) bool, penalty body touching the terrain (contact force above
+    ``RewardConfig.collision_threshold``, or the geometric test when the physics does not
+    collide penalty bodies)."""
     feet_on_edge: jax.Array
     """(nf,) bool, foot in contact on a terrain edge."""
     constraint_active: jax.Array
@@ -113,7 +115,7 @@ def wheel_vel(c: RewardContext, cfg: RewardConfig) -> jax.Array:
 
 
 def collision(c: RewardContext, cfg: RewardConfig) -> jax.Array:
-    return jnp.sum((c.penalty_force > cfg.collision_threshold).astype(jnp.float32))
+    return jnp.sum(c.penalty_contact.astype(jnp.float32))
 
 
 def feet_stumble(c: RewardContext, cfg: RewardConfig) -> jax.Array:

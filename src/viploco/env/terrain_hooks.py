@@ -29,6 +29,7 @@ class TerrainHooks(Protocol):
     def apply_physics(self, sys: mjx.Model, terrain: Any, base_pos: jax.Array,
                       index: RobotIndex) -> mjx.Model: ...
     def feet_on_edge(self, terrain: Any, feet_pos: jax.Array) -> jax.Array: ...
+    def touches(self, terrain: Any, points: jax.Array, radius: jax.Array) -> jax.Array: ...
     def constraint_active(self, terrain: Any, min_level: int) -> jax.Array: ...
     def cheat_active(self, terrain: Any) -> jax.Array: ...
     def scan(self, terrain: Any, base_pos: jax.Array, yaw: jax.Array,
@@ -64,6 +65,10 @@ class FlatTerrainHooks:
 
     def feet_on_edge(self, terrain: Any, feet_pos: jax.Array) -> jax.Array:
         return jnp.zeros(feet_pos.shape[0], bool)
+
+    def touches(self, terrain: Any, points: jax.Array, radius: jax.Array) -> jax.Array:
+        """Spheres (``points (..., 3)``, ``radius (...)``) touching the floor -> (...) bool."""
+        return points[..., 2] - radius <= 0.0
 
     def constraint_active(self, terrain: Any, min_level: int) -> jax.Array:
         return jnp.zeros((), bool)

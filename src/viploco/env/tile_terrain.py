@@ -109,6 +109,9 @@ class TileTerrainHooks:
     def feet_on_edge(self, terrain: Terrain, feet_pos: jax.Array) -> jax.Array:
         return queries.on_edge(terrain, feet_pos, margin=self.cfg.edge_margin)
 
+    def touches(self, terrain: Terrain, points: jax.Array, radius: jax.Array) -> jax.Array:
+        return queries.touches(terrain, points, radius)
+
     def constraint_active(self, terrain: Terrain, min_level: int) -> jax.Array:
         t = terrain.terrain_type
         return (terrain.level >= min_level) & ((t == TerrainType.GAP) | (t == TerrainType.CLIMB))

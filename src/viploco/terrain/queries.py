@@ -89,3 +89,17 @@ def inside_any_box(terrain: Terrain, points: jax.Array) -> jax.Array:
     o = to_box_frame(terrain.box_center, terrain.box_rot, jnp.reshape(points, (-1, 3)))
     inside = jnp.all(jnp.abs(o) <= terrain.box_half[None], axis=-1) & terrain.box_active[None]
     return jnp.reshape(jnp.any(inside, axis=-1), shape)
+
+
+def touches(terrain: Terrain, points: jax.Array, radius: jax.Array) -> jax.Array:
+    """Whether spheres (centres ``points (..., 3)``, radii ``radius (...)`` [m]) touch the
+    tile -> ``(...)`` bool: within the radius of the ground (``z - r <= ground_z``) or inside
+    an active box grown by the radius along each of its axes (square corners: conservative).
+    """
+    shape = points.shape[:-1]
+    p = jnp.reshape(points, (-1, 3))
+    r = jnp.reshape(jnp.broadcast_to(radius, shape), (-1,))
+    o = to_box_frame(terrain.box_center, terrain.box_rot, p)  # (P, NB, 3)
+    inside = jnp.all(jnp.abs(o) <= terrain.box_half[None] + r[:, None, None], axis=-1)
+    hit = jnp.any(inside & terrain.box_active[None], axis=-1) | (p[:, 2] - r <= terrain.ground_z)
+    return jnp.reshape(hit, shape)
