@@ -63,8 +63,11 @@ NOISY = dataclasses.replace(TOY, step=_noisy_step)
 PARAMS = dict(target=TARGET, noise=jnp.float32(0.3))
 Y0 = dict(q=jnp.zeros(2), qd=jnp.zeros(2))
 # Small but converging settings (first action within 0.003 / 0.02 of the optimum on 10 seeds).
+# Rolled scans: the default full unrolls give the same plans (test_unroll_options_...) but
+# about double the CPU compile time of every planner the tests build from CFG.
 CFG = MPPIConfig(horizon=3, iterations=10, num_samples=256, policy_samples=4, num_elites=32,
-                 temperature=1.0, init_std_floor=0.5)
+                 temperature=1.0, init_std_floor=0.5, unroll_horizon=False,
+                 unroll_iterations=False)
 
 
 def _limits(q_high=(INF, INF), act=2.0) -> ConstraintLimits:

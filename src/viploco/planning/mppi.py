@@ -53,6 +53,18 @@ requirement that it run at the policy rate; if a controller wants 50 Hz re-plann
 call :func:`plan` with ``shift_steps = 0`` on the policy steps that do not advance the model
 (pure refinement of the same problem with fresh keys) and ``shift_steps = 1`` on those that
 do.
+
+Latency
+-------
+One robot at the paper's sizes is latency-bound, not FLOP-bound: the cost is the chain of
+sequential model steps, each a handful of small kernels, and on XLA:GPU every iteration of a
+while loop (what a rolled ``lax.scan`` lowers to) costs a host round-trip for its predicate.
+Unrolling shortens that chain without changing what is computed:
+
+* **Full unrolls.** ``unroll_horizon`` unrolls the H-step scans of the candidate rollouts and
+  of the policy rollouts, ``unroll_iterations`` the scan over the N iterations. The planner is
+  then one straight-line program (no while loops), which XLA:GPU can fuse across steps and
+  launch from command buffers (CUDA graphs). The price is compile time, growing with N · H.
 """
 
 from __future__ import annotations
@@ -144,6 +156,10 @@ class MPPIConfig:
     """Add the current mean (each iteration) and the shifted previous mean as candidates."""
     fallback_to_best: bool = True
     """Apply the best candidate (Deb's rules) when the final mean is infeasible and worse."""
+    unroll_horizon: bool = True
+    """Fully unroll the H-step scans of the candidate and policy rollouts (see "Latency")."""
+    unroll_iterations: bool = True
+    """Fully unroll the scan over the N MPPI iterations (see "Latency")."""
 
     def __post_init__(self) -> None:
         ints = dict(horizon=1, iterations=1, num_samples=0, policy_samples=1, num_elites=1,
@@ -300,7 +316,8 @@ def _rollout(params: Params, y0: ModelState, actions: jax.Array, step_keys: jax.
         return (y1, disc * cfg.discount, ret + disc * r, viol + v), x1
 
     init = (y0, jnp.float32(1.0), jnp.float32(0.0), jnp.float32(0.0))
-    (y_h, disc_h, ret, viol), xs = jax.lax.scan(body, init, (actions, step_keys))
+    (y_h, disc_h, ret, viol), xs = jax.lax.scan(body, init, (actions, step_keys),
+                                                unroll=cfg.unroll_horizon)
     ret = ret + disc_h * jnp.reshape(model.value(params, y_h), ())
     xs = jnp.concatenate([model.com_state(y0)[None], xs], axis=0)
     return ret, viol, xs
@@ -335,7 +352,8 @@ def policy_rollouts(params: Params, y0: ModelState, step_keys: jax.Array, key: j
             a = _clip(jnp.asarray(a, jnp.float32), limits)
             return model.step(params, y, a, sk), a
 
-        _, acts = jax.lax.scan(body, y0, (step_keys, pol_keys))
+        _, acts = jax.lax.scan(body, y0, (step_keys, pol_keys),
+                               unroll=cfg.unroll_horizon)
         return acts
 
     n_mean = 1 if cfg.include_policy_mean else 0
@@ -453,7 +471,8 @@ def plan(params: Params, plan_state: PlanState, y0: ModelState, key: jax.Array,
 
         init = (mu0, sd0, fixed_a[0], jnp.float32(-jnp.inf), jnp.float32(jnp.inf))
         (mu, sd, best_a, best_r, best_v), stats = jax.lax.scan(
-            iteration, init, jax.random.split(k_iter, cfg.iterations))
+            iteration, init, jax.random.split(k_iter, cfg.iterations),
+            unroll=cfg.unroll_iterations)
         best = (best_a, best_r, best_v)
         per_iter = dict(n_feas=stats["n_feas"], elite_v=stats["elite_v"])
         last = {name: s[-1] for name, s in stats.items()}
