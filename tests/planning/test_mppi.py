@@ -9,6 +9,7 @@ for every k; with q_0 ≤ c < t_0 the constrained optimum is a_k = (c, t_1).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -21,10 +22,18 @@ from viploco.planning.mppi import (
     MPPIConfig,
     PlannerModel,
     PlanState,
+    _clip,
+    _deb_better,
+    _feasible,
     _rollout,
+    _split_grid,
+    _weighted,
     evaluate,
+    fit_gaussian,
     init_plan_state,
     make_plan_fn,
+    plan,
+    policy_rollouts,
     select_elites,
     shift_plan,
     warm_start,
@@ -269,3 +278,194 @@ def test_bench_planner_reports_latency():
     out = bench_planner(TOY, PARAMS, Y0, _limits(), CFG, robots=3, repeats=2)  # reuses vmap jit
     assert out["robots"] == 3 and out["median_ms"] > 0 and out["compile_s"] > 0
     assert out["num_samples"] == CFG.num_samples and out["horizon"] == 3
+
+
+# --------------------------------------------------------------------------------------------
+# Latency restructuring (unrolled scans, iteration 0 scored with the fixed candidates)
+
+ROLLED = dict(unroll_horizon=False, unroll_iterations=False)
+
+
+def _reference_plan(params, plan_state, y0, key, model, limits, cfg):
+    """The planner before the latency work (M > 0 only): the fixed candidates scored in their
+    own rollout before the N-iteration scan, every iteration scoring its own samples."""
+    h, na = cfg.horizon, limits.action_low.shape[0]
+    k_eval, k_pol, k_iter = jax.random.split(key, 3)
+    step_keys = _split_grid(k_eval, (cfg.latent_samples, h))
+    score = functools.partial(evaluate, params, y0, step_keys=step_keys, model=model,
+                              limits=limits, cfg=cfg)
+    pol_actions = policy_rollouts(params, y0, step_keys[0], k_pol, model, limits, cfg)
+    mu_rl = pol_actions.mean(axis=0)
+    sd_rl = jnp.clip(pol_actions.std(axis=0), cfg.std_min, cfg.std_max)
+    mu0, sd0 = warm_start(plan_state, mu_rl, sd_rl, cfg)
+    fixed_a = pol_actions
+    if cfg.include_mean_candidates:
+        prev = jnp.where(plan_state.has_prev,
+                         shift_plan(plan_state.mean, mu_rl, cfg.shift_steps), mu_rl)
+        fixed_a = jnp.concatenate([fixed_a, prev[None]], axis=0)
+    fixed_r, fixed_v, _ = score(fixed_a)
+    n_new = cfg.num_samples + (1 if cfg.include_mean_candidates else 0)
+    k = min(cfg.num_elites, n_new + fixed_a.shape[0])
+
+    def iteration(carry, it_key):
+        mu, sd, best_a, best_r, best_v = carry
+        eps = jax.random.normal(it_key, (cfg.num_samples, h, na), jnp.float32)
+        new_a = _clip(mu[None] + sd[None] * eps, limits)
+        if cfg.include_mean_candidates:
+            new_a = jnp.concatenate([new_a, mu[None]], axis=0)
+        new_r, new_v, _ = score(new_a)
+        all_a = jnp.concatenate([new_a, fixed_a], axis=0)
+        all_r = jnp.concatenate([new_r, fixed_r])
+        all_v = jnp.concatenate([new_v, fixed_v])
+        idx, w, n_feas = select_elites(all_r, all_v, k, cfg)
+        mu_fit, sd_fit = fit_gaussian(all_a, idx, w)
+        b = cfg.iteration_momentum
+        mu = _clip(b * mu + (1.0 - b) * mu_fit, limits)
+        sd = jnp.clip(b * sd + (1.0 - b) * sd_fit, cfg.std_min, cfg.std_max)
+        i0 = idx[0]
+        better = _deb_better(all_r[i0], all_v[i0], _feasible(all_v[i0], cfg),
+                             best_r, best_v, _feasible(best_v, cfg))
+        best_a = jnp.where(better, all_a[i0], best_a)
+        best_r = jnp.where(better, all_r[i0], best_r)
+        best_v = jnp.where(better, all_v[i0], best_v)
+        stats = dict(n_feas=n_feas, r_mean=all_r.mean(), r_max=all_r.max(),
+                     elite_r=_weighted(w, all_r[idx]), elite_v=_weighted(w, all_v[idx]))
+        return (mu, sd, best_a, best_r, best_v), stats
+
+    init = (mu0, sd0, fixed_a[0], jnp.float32(-jnp.inf), jnp.float32(jnp.inf))
+    (mu, sd, best_a, best_r, best_v), stats = jax.lax.scan(
+        iteration, init, jax.random.split(k_iter, cfg.iterations))
+    last = {name: s[-1] for name, s in stats.items()}
+    n_cand = n_new + fixed_a.shape[0]
+    plan_r, plan_v, plan_x = score(mu[None])
+    plan_r, plan_v, plan_x = plan_r[0], plan_v[0], plan_x[0]
+    plan_f = _feasible(plan_v, cfg)
+    if cfg.fallback_to_best:
+        use_best = ~plan_f & _deb_better(best_r, best_v, _feasible(best_v, cfg),
+                                         plan_r, plan_v, plan_f)
+    else:
+        use_best = jnp.array(False)
+    action = jnp.where(use_best, best_a[0], mu[0])
+    info = dict(
+        plan_x=plan_x, plan_return=plan_r, plan_violation=plan_v, plan_feasible=plan_f,
+        used_fallback=use_best, applied_return=jnp.where(use_best, best_r, plan_r),
+        applied_violation=jnp.where(use_best, best_v, plan_v), num_feasible=last["n_feas"],
+        feasible_fraction=last["n_feas"] / n_cand,
+        any_feasible=plan_f | _feasible(best_v, cfg), return_mean=last["r_mean"],
+        return_max=last["r_max"], elite_return=last["elite_r"],
+        elite_violation=last["elite_v"], num_feasible_per_iter=stats["n_feas"],
+        elite_violation_per_iter=stats["elite_v"],
+        policy_return_mean=fixed_r[:cfg.policy_samples].mean(),
+        policy_return_max=fixed_r[:cfg.policy_samples].max(), std_first=sd[0],
+        policy_mean_first=mu_rl[0])
+    return action, PlanState(mean=mu, std=sd, has_prev=jnp.array(True)), info
+
+
+reference_plan = jax.jit(_reference_plan, static_argnames=("model", "cfg"))
+# Small settings for the reference comparisons (3 compilations per case).
+SMALL = MPPIConfig(horizon=3, iterations=4, num_samples=64, policy_samples=4, num_elites=16,
+                   temperature=1.0, init_std_floor=0.5)
+PREV = PlanState(mean=jnp.array([[0.1, 0.2], [0.3, 0.4], [0.5, 0.6]]),
+                 std=jnp.full((3, 2), 0.3), has_prev=jnp.array(True))
+
+
+def _assert_same_plan(got, want, rtol=1e-6, atol=1e-6):
+    (a, s, info), (a_ref, s_ref, info_ref) = got, want
+    np.testing.assert_allclose(a, a_ref, rtol=rtol, atol=atol)
+    np.testing.assert_allclose(s.mean, s_ref.mean, rtol=rtol, atol=atol)
+    np.testing.assert_allclose(s.std, s_ref.std, rtol=rtol, atol=atol)
+    np.testing.assert_array_equal(s.has_prev, s_ref.has_prev)
+    assert set(info) == set(info_ref)
+    for name, v in info.items():
+        v, v_ref = np.asarray(v), np.asarray(info_ref[name])
+        assert v.shape == v_ref.shape and v.dtype == v_ref.dtype, name
+        if v.dtype.kind in "biu":                           # counts, flags: exactly equal
+            np.testing.assert_array_equal(v, v_ref, err_msg=name)
+        else:
+            np.testing.assert_allclose(v, v_ref, rtol=rtol, atol=atol, err_msg=name)
+
+
+# Test-only XLA option (as in tests/model/conftest.py): no LLVM optimisation, a third less
+# CPU compile time for programs that run in milliseconds anyway.
+FAST_COMPILE = {"xla_backend_optimization_level": 0}
+
+
+def _batched(fn, cfg, model=TOY):
+    """``fn`` (the planner or the reference) jitted and vmapped over (state, limits, key)."""
+    one = lambda s, lim, k: fn(PARAMS, s, Y0, k, model, lim, cfg)  # noqa: E731
+    return jax.jit(jax.vmap(one), compiler_options=FAST_COMPILE)
+
+
+@pytest.fixture(scope="module")
+def small_cases():
+    """SMALL from three (state, limits, key) cases: free; constrained (q_0 <= 0.5) from a
+    previous plan; nothing feasible (as in test_none_feasible_reports_and_picks_least_violating)
+    from a previous plan. Plans of the reference, the rolled and the default planner."""
+    cases = [(init_plan_state(SMALL, 2), _limits()), (PREV, _limits(q_high=(0.5, INF))),
+             (PREV, _limits(q_high=(-0.5, INF), act=0.2))]
+    states, lims = jax.tree.map(lambda *a: jnp.stack(a), *cases)
+    args = (states, lims, jax.random.split(jax.random.PRNGKey(5), len(cases)))
+    rolled = dataclasses.replace(SMALL, **ROLLED)
+    return dict(reference=_batched(_reference_plan, rolled)(*args),
+                rolled=_batched(plan, rolled)(*args), default=_batched(plan, SMALL)(*args))
+
+
+def test_unroll_options_do_not_change_the_plan(small_cases):
+    assert SMALL.unroll_horizon and SMALL.unroll_iterations         # the defaults
+    _assert_same_plan(small_cases["default"], small_cases["rolled"], 1e-5, 1e-5)
+
+
+def test_plan_matches_reference_implementation(small_cases):
+    want = small_cases["reference"]
+    np.testing.assert_array_equal(want[2]["any_feasible"], [True, True, False])
+    # the same program up to the batching of iteration 0 with the fixed candidates
+    _assert_same_plan(small_cases["rolled"], want)
+    _assert_same_plan(small_cases["default"], want, 1e-5, 1e-5)
+
+
+def test_plan_matches_reference_noisy_latents_no_mean_candidates_one_iteration():
+    # (rolled: cheaper to compile; the empty scan over iterations 1.. and the split of the
+    # batched scores without the mean candidates are what is checked here)
+    cfg = dataclasses.replace(SMALL, iterations=1, latent_samples=2, include_mean_candidates=False,
+                              **ROLLED)
+    states, lims = jax.tree.map(lambda *a: jnp.stack(a), (PREV, _limits()),
+                                (init_plan_state(SMALL, 2), _limits(q_high=(0.5, INF))))
+    args = (states, lims, jax.random.split(jax.random.PRNGKey(6), 2))
+    want = _batched(_reference_plan, cfg, NOISY)(*args)
+    _assert_same_plan(_batched(plan, cfg, NOISY)(*args), want)
+
+
+def _rolled_loops(jaxpr) -> list[tuple[str, int]]:
+    """(primitive, trip count) of the loops in ``jaxpr`` (recursively) that lower to a while
+    loop of more than one trip."""
+    out = []
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "while":
+            out.append(("while", -1))
+        elif eqn.primitive.name == "scan" and eqn.params["unroll"] < eqn.params["length"]:
+            out.append(("scan", eqn.params["length"]))
+        for v in eqn.params.values():
+            for sub in v if isinstance(v, tuple) else (v,):
+                if hasattr(sub, "eqns"):                  # (Closed)Jaxpr: cond, pjit, scan
+                    out += _rolled_loops(getattr(sub, "jaxpr", sub))
+    return out
+
+
+def test_default_planner_has_no_rolled_loops():
+    # Checked on the jaxpr: on CPU the threefry PRNG lowers to a rolled loop of its own (on
+    # GPU it is one kernel).
+    cfg = dataclasses.replace(SMALL, iterations=5)                 # N - 1 = 4 != H = 3
+    args = (PARAMS, init_plan_state(cfg, 2), Y0, jax.random.PRNGKey(0), TOY, _limits())
+
+    def jaxpr(fn, cfg):
+        return jax.make_jaxpr(fn, static_argnums=(4, 6))(*args, cfg).jaxpr
+
+    assert _rolled_loops(jaxpr(plan, cfg)) == []
+    rolled = dataclasses.replace(cfg, **ROLLED)
+    # H-step scans: policy (mean, sampled), iteration 0 with the fixed candidates, one inside
+    # the scan over the N - 1 further iterations, final mean. The reference scores the fixed
+    # candidates alone, then runs all N iterations in the scan: one H-step rollout more.
+    h, n = cfg.horizon, cfg.iterations
+    assert sorted(_rolled_loops(jaxpr(plan, rolled))) == [("scan", h)] * 5 + [("scan", n - 1)]
+    assert sorted(_rolled_loops(jaxpr(_reference_plan, rolled))) == (
+        [("scan", h)] * 5 + [("scan", n)])

@@ -59,12 +59,20 @@ Latency
 One robot at the paper's sizes is latency-bound, not FLOP-bound: the cost is the chain of
 sequential model steps, each a handful of small kernels, and on XLA:GPU every iteration of a
 while loop (what a rolled ``lax.scan`` lowers to) costs a host round-trip for its predicate.
-Unrolling shortens that chain without changing what is computed:
+Two measures shorten that chain without changing what is computed:
 
 * **Full unrolls.** ``unroll_horizon`` unrolls the H-step scans of the candidate rollouts and
   of the policy rollouts, ``unroll_iterations`` the scan over the N iterations. The planner is
   then one straight-line program (no while loops), which XLA:GPU can fuse across steps and
-  launch from command buffers (CUDA graphs). The price is compile time, growing with N · H.
+  launch from command buffers (CUDA graphs). The price is compile time, growing with N · H
+  (on CPU, go1 at the paper's sizes: about 15 s → 40 s for the control step); set both False
+  for quick CPU runs, the plans are the same.
+* **Iteration 0 batched with the fixed candidates.** The fixed set (policy trajectories and
+  shifted previous mean) does not depend on any iteration, and iteration 0's samples depend
+  only on (μ_0, σ_0), i.e. on the policy rollouts and the previous plan. Both are scored in
+  one batched rollout instead of two in sequence, leaving H (policy) + N · H (iterations) + H
+  (final mean) sequential model steps instead of (N + 3) · H. Keys, candidates, elites and
+  results are the same as scoring them separately.
 """
 
 from __future__ import annotations
@@ -440,20 +448,21 @@ def plan(params: Params, plan_state: PlanState, y0: ModelState, key: jax.Array,
             prev = jnp.where(plan_state.has_prev,
                              shift_plan(plan_state.mean, mu_rl, cfg.shift_steps), mu_rl)
             fixed_a = jnp.concatenate([fixed_a, prev[None]], axis=0)
-        fixed_r, fixed_v, _ = score(fixed_a)
         n_new = cfg.num_samples + (1 if cfg.include_mean_candidates else 0)
         k = min(cfg.num_elites, n_new + fixed_a.shape[0])
 
-        def iteration(carry, it_key):
-            mu, sd, best_a, best_r, best_v = carry
+        def sample(mu: jax.Array, sd: jax.Array, it_key: jax.Array) -> jax.Array:
+            """(n_new, H, na) new candidates of one iteration from N(mu, sd) (+ mu)."""
             eps = jax.random.normal(it_key, (cfg.num_samples, h, na), jnp.float32)
             new_a = _clip(mu[None] + sd[None] * eps, limits)
             if cfg.include_mean_candidates:
                 new_a = jnp.concatenate([new_a, mu[None]], axis=0)
-            new_r, new_v, _ = score(new_a)
-            all_a = jnp.concatenate([new_a, fixed_a], axis=0)
-            all_r = jnp.concatenate([new_r, fixed_r])
-            all_v = jnp.concatenate([new_v, fixed_v])
+            return new_a
+
+        def refit(carry: tuple[jax.Array, ...], all_a: jax.Array, all_r: jax.Array,
+                  all_v: jax.Array) -> tuple[tuple[jax.Array, ...], dict[str, jax.Array]]:
+            """Elites of the (C, H, na) candidates, momentum refit, best-so-far update."""
+            mu, sd, best_a, best_r, best_v = carry
             idx, w, n_feas = select_elites(all_r, all_v, k, cfg)
             mu_fit, sd_fit = fit_gaussian(all_a, idx, w)
             b = cfg.iteration_momentum
@@ -469,10 +478,25 @@ def plan(params: Params, plan_state: PlanState, y0: ModelState, key: jax.Array,
                          elite_r=_weighted(w, all_r[idx]), elite_v=_weighted(w, all_v[idx]))
             return (mu, sd, best_a, best_r, best_v), stats
 
+        def iteration(carry: tuple[jax.Array, ...],
+                      it_key: jax.Array) -> tuple[tuple[jax.Array, ...], dict[str, jax.Array]]:
+            new_a = sample(carry[0], carry[1], it_key)
+            new_r, new_v, _ = score(new_a)
+            return refit(carry, jnp.concatenate([new_a, fixed_a], axis=0),
+                         jnp.concatenate([new_r, fixed_r]), jnp.concatenate([new_v, fixed_v]))
+
+        # Iteration 0, peeled: its samples depend only on (mu0, sd0), so they are scored in
+        # the same batched rollout as the fixed candidates (one H-step rollout less).
+        it_keys = jax.random.split(k_iter, cfg.iterations)
+        all_a = jnp.concatenate([sample(mu0, sd0, it_keys[0]), fixed_a], axis=0)
+        all_r, all_v, _ = score(all_a)
+        fixed_r, fixed_v = all_r[n_new:], all_v[n_new:]
         init = (mu0, sd0, fixed_a[0], jnp.float32(-jnp.inf), jnp.float32(jnp.inf))
-        (mu, sd, best_a, best_r, best_v), stats = jax.lax.scan(
-            iteration, init, jax.random.split(k_iter, cfg.iterations),
-            unroll=cfg.unroll_iterations)
+        carry, stats0 = refit(init, all_a, all_r, all_v)
+        carry, stats = jax.lax.scan(iteration, carry, it_keys[1:],
+                                    unroll=cfg.unroll_iterations)
+        stats = jax.tree.map(lambda s0, s: jnp.concatenate([s0[None], s]), stats0, stats)
+        mu, sd, best_a, best_r, best_v = carry
         best = (best_a, best_r, best_v)
         per_iter = dict(n_feas=stats["n_feas"], elite_v=stats["elite_v"])
         last = {name: s[-1] for name, s in stats.items()}
