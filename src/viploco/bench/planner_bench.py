@@ -11,6 +11,10 @@ Components are timed as separate jitted calls on the same inputs:
 * ``sampling_eval``: rolling out and scoring every candidate of one MPPI iteration
   (Gaussian samples + policy trajectories) in the model, times the iterations;
 * ``elite_update``: elite selection + weighted refit, times the iterations.
+
+``compile_s`` is the first (tracing + compiling) call of the whole control step; with the
+planner's default full unrolls (``MPPIConfig.unroll_horizon`` / ``unroll_iterations``,
+reported in the row) it grows with N · H.
 """
 
 from __future__ import annotations
@@ -76,12 +80,17 @@ def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelC
             params, pstate, y, keys, pm, limits, cfg)
         return act, pstate, y
 
-    total = _median_ms(control_step, (params, y_prev, pstate, keys), repeats)
+    args = (params, y_prev, pstate, keys)
+    t0 = time.perf_counter()
+    jax.block_until_ready(control_step(*args))
+    compile_s = time.perf_counter() - t0
+    total = _median_ms(control_step, args, repeats)
     row: dict[str, Any] = {
         "device": device_name(), "robot": robot, "robots": B, "ms_per_step": total,
-        "horizon": cfg.horizon, "iterations": cfg.iterations, "samples": cfg.num_samples,
-        "policy_samples": cfg.policy_samples, "elites": cfg.num_elites,
-        "latent_samples": cfg.latent_samples,
+        "compile_s": compile_s, "horizon": cfg.horizon, "iterations": cfg.iterations,
+        "samples": cfg.num_samples, "policy_samples": cfg.policy_samples,
+        "elites": cfg.num_elites, "latent_samples": cfg.latent_samples,
+        "unroll_horizon": cfg.unroll_horizon, "unroll_iterations": cfg.unroll_iterations,
     }
     if B == 1:
         enc = jax.jit(lambda p: im.embed(p, proprio, depth))

@@ -121,8 +121,9 @@ def run_planner(args: PlannerBench) -> list[dict]:
     rows = []
     for n in _counts(args.robots):
         rows.append(bench_planner_real(args.robot, args.mppi, args.model, n, args.repeats))
-        print_table(rows[-1:], ["device", "robot", "robots", "ms_per_step", "encode_ms", "gru_ms",
-                                "imagination_ms", "sampling_eval_ms", "elite_update_ms"])
+        print_table(rows[-1:], ["device", "robot", "robots", "ms_per_step", "compile_s",
+                                "encode_ms", "gru_ms", "imagination_ms", "sampling_eval_ms",
+                                "elite_update_ms"])
     write_json(rows, args.out, {**run_metadata(), "command": "viploco-bench planner",
                                 "args": {"robot": args.robot, "robots": args.robots,
                                          "mppi": dataclasses.asdict(args.mppi)}})
