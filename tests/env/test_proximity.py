@@ -17,6 +17,7 @@ from viploco.robots.spec import load_spec
 @pytest.fixture(scope="module")
 def env():
     physics = PhysicsConfig(collide_penalty_bodies=False, collide_termination_bodies=False)
+    assert physics == PhysicsConfig(), "feet-only solver contacts are the default"
     cfg = EnvConfig(physics=physics, randomization=RandomizationConfig(enabled=False))
     return LocomotionEnv(cfg, load_spec("go1"))
 
@@ -70,7 +71,8 @@ def test_geometric_contacts_agree_with_solver_contacts_on_stairs():
     from viploco.env.tile_terrain import TileTerrainConfig
     from viploco.terrain.types import TerrainType
 
-    env = build_env("go1", "stairs_up",
+    full = PhysicsConfig(collide_penalty_bodies=True, collide_termination_bodies=True)
+    env = build_env("go1", "stairs_up", physics=full,
                     tile=TileTerrainConfig(fixed_type=TerrainType.STAIRS_UP, initial_level=5))
     ix, c = env.index, env.c
     pen_p = proximity.build_probe(env.mj_model, ix.penalty_geoms, ix.penalty_geom_body,

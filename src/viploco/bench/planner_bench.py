@@ -51,6 +51,13 @@ def _median_ms(fn, args, repeats: int) -> float:
     return 1e3 * statistics.median(ts)
 
 
+def _peak_mem_gb() -> float | None:
+    """Peak device memory of this process so far [GB] (None where the backend has no stats)."""
+    stats = jax.local_devices()[0].memory_stats() or {}
+    peak = stats.get("peak_bytes_in_use")
+    return None if peak is None else peak / 1e9
+
+
 def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelConfig,
                        robots: int, repeats: int, seed: int = 0) -> dict[str, Any]:
     env = build_env(robot, "mixed")
@@ -91,6 +98,7 @@ def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelC
         "samples": cfg.num_samples, "policy_samples": cfg.policy_samples,
         "elites": cfg.num_elites, "latent_samples": cfg.latent_samples,
         "unroll_horizon": cfg.unroll_horizon, "unroll_iterations": cfg.unroll_iterations,
+        "peak_mem_gb": _peak_mem_gb(),
     }
     if B == 1:
         enc = jax.jit(lambda p: im.embed(p, proprio, depth))

@@ -36,10 +36,16 @@ class PhysicsConfig:
     at landing (CPU test, 2026-12-12); 2 is the smallest stable value found."""
     ls_iterations: int = 5
     """Line-search iterations."""
-    collide_penalty_bodies: bool = True
-    """Whether penalty-body geoms (thighs/calves, shins/tarsi, knees/hips) touch the terrain."""
-    collide_termination_bodies: bool = True
-    """Whether termination-body geoms (trunk/pelvis/base) touch the terrain."""
+    collide_penalty_bodies: bool = False
+    """Whether the solver collides penalty-body geoms (thighs/calves, shins/tarsi, knees/hips)
+    with the terrain. Off (default, "feet-only contacts"): their contacts come from a geometric
+    test against the same terrain (viploco.env.proximity) for the collision penalty, and the
+    env runs 1.4x faster on mixed terrain (H100, experiments/bench/NOTES.md, session 3) with
+    the same learning curve per iteration; but a knee can pass through a stair nose or a tilt
+    wall, paying only the penalty. viploco-eval turns both switches on (--full-contacts)."""
+    collide_termination_bodies: bool = False
+    """Whether the solver collides termination-body geoms (trunk/pelvis/base) with the terrain.
+    Off (default): touching the terrain is detected geometrically and ends the episode."""
     max_contact_points: int = 32
     """Cap on contacts passed to the solver (MJX numeric ``max_contact_points``: the nearest
     ones are kept); -1 = no cap. Flat ground has fewer candidates (no effect); on tiles it
