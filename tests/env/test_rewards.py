@@ -74,7 +74,8 @@ def test_constraint_terms():
     f = jnp.array([[5.0, 0.0, 1.0], [0.0, 0.0, 10.0]])  # foot 0 stumbles (5 > 4*1)
     assert float(R.feet_stumble(ctx(foot_force=f), CFG)) == 1.0
     assert float(R.feet_stumble(ctx(foot_force=f, constraint_active=jnp.zeros((), bool)), CFG)) == 0.0
-    assert float(R.collision(ctx(penalty_contact=jnp.array([False, True, False, True])), CFG)) == 2.0
+    touching = jnp.array([False, True, False, True])
+    assert float(R.collision(ctx(penalty_contact=touching), CFG)) == 2.0
     assert float(R.feet_edge(ctx(feet_on_edge=jnp.array([True, True])), CFG)) == 2.0
     assert float(R.cheat(ctx(heading=jnp.array(1.2)), CFG)) == 1.0
     assert float(R.cheat(ctx(heading=jnp.array(0.8)), CFG)) == 0.0

@@ -72,11 +72,8 @@ NOISY = dataclasses.replace(TOY, step=_noisy_step)
 PARAMS = dict(target=TARGET, noise=jnp.float32(0.3))
 Y0 = dict(q=jnp.zeros(2), qd=jnp.zeros(2))
 # Small but converging settings (first action within 0.003 / 0.02 of the optimum on 10 seeds).
-# Rolled scans: the default full unrolls give the same plans (test_unroll_options_...) but
-# about double the CPU compile time of every planner the tests build from CFG.
 CFG = MPPIConfig(horizon=3, iterations=10, num_samples=256, policy_samples=4, num_elites=32,
-                 temperature=1.0, init_std_floor=0.5, unroll_horizon=False,
-                 unroll_iterations=False)
+                 temperature=1.0, init_std_floor=0.5)
 
 
 def _limits(q_high=(INF, INF), act=2.0) -> ConstraintLimits:
@@ -284,6 +281,7 @@ def test_bench_planner_reports_latency():
 # Latency restructuring (unrolled scans, iteration 0 scored with the fixed candidates)
 
 ROLLED = dict(unroll_horizon=False, unroll_iterations=False)
+UNROLLED = dict(unroll_horizon=True, unroll_iterations=True)
 
 
 def _reference_plan(params, plan_state, y0, key, model, limits, cfg):
@@ -400,19 +398,20 @@ def _batched(fn, cfg, model=TOY):
 def small_cases():
     """SMALL from three (state, limits, key) cases: free; constrained (q_0 <= 0.5) from a
     previous plan; nothing feasible (as in test_none_feasible_reports_and_picks_least_violating)
-    from a previous plan. Plans of the reference, the rolled and the default planner."""
+    from a previous plan. Plans of the reference, the rolled and the unrolled planner."""
     cases = [(init_plan_state(SMALL, 2), _limits()), (PREV, _limits(q_high=(0.5, INF))),
              (PREV, _limits(q_high=(-0.5, INF), act=0.2))]
     states, lims = jax.tree.map(lambda *a: jnp.stack(a), *cases)
     args = (states, lims, jax.random.split(jax.random.PRNGKey(5), len(cases)))
     rolled = dataclasses.replace(SMALL, **ROLLED)
     return dict(reference=_batched(_reference_plan, rolled)(*args),
-                rolled=_batched(plan, rolled)(*args), default=_batched(plan, SMALL)(*args))
+                rolled=_batched(plan, rolled)(*args),
+                unrolled=_batched(plan, dataclasses.replace(SMALL, **UNROLLED))(*args))
 
 
 def test_unroll_options_do_not_change_the_plan(small_cases):
-    assert SMALL.unroll_horizon and SMALL.unroll_iterations         # the defaults
-    _assert_same_plan(small_cases["default"], small_cases["rolled"], 1e-5, 1e-5)
+    assert not (SMALL.unroll_horizon or SMALL.unroll_iterations)    # the defaults: rolled
+    _assert_same_plan(small_cases["unrolled"], small_cases["rolled"], 1e-5, 1e-5)
 
 
 def test_plan_matches_reference_implementation(small_cases):
@@ -420,7 +419,7 @@ def test_plan_matches_reference_implementation(small_cases):
     np.testing.assert_array_equal(want[2]["any_feasible"], [True, True, False])
     # the same program up to the batching of iteration 0 with the fixed candidates
     _assert_same_plan(small_cases["rolled"], want)
-    _assert_same_plan(small_cases["default"], want, 1e-5, 1e-5)
+    _assert_same_plan(small_cases["unrolled"], want, 1e-5, 1e-5)
 
 
 def test_plan_matches_reference_noisy_latents_no_mean_candidates_one_iteration():
@@ -451,10 +450,10 @@ def _rolled_loops(jaxpr) -> list[tuple[str, int]]:
     return out
 
 
-def test_default_planner_has_no_rolled_loops():
+def test_unrolled_planner_has_no_rolled_loops():
     # Checked on the jaxpr: on CPU the threefry PRNG lowers to a rolled loop of its own (on
     # GPU it is one kernel).
-    cfg = dataclasses.replace(SMALL, iterations=5)                 # N - 1 = 4 != H = 3
+    cfg = dataclasses.replace(SMALL, iterations=5, **UNROLLED)     # N - 1 = 4 != H = 3
     args = (PARAMS, init_plan_state(cfg, 2), Y0, jax.random.PRNGKey(0), TOY, _limits())
 
     def jaxpr(fn, cfg):

@@ -86,10 +86,11 @@ class LocomotionEnv:
         self.num_feet = len(ix.foot_geoms)
         self.num_penalty = len(s.penalty_bodies)
         # Bodies the solver does not collide get a geometric contact test (env/proximity.py).
+        term_owner = np.zeros(len(ix.termination_geoms), np.int64)
         self._pen_probe = (None if physics.collide_penalty_bodies else proximity.build_probe(
             self.mj_model, ix.penalty_geoms, ix.penalty_geom_body, self.num_penalty))
         self._term_probe = (None if physics.collide_termination_bodies else proximity.build_probe(
-            self.mj_model, ix.termination_geoms, np.zeros(len(ix.termination_geoms), np.int64), 1))
+            self.mj_model, ix.termination_geoms, term_owner, 1))
         self.episode_steps = cfg.episode_steps
         self.push_steps = max(1, int(round(cfg.randomization.push_interval_s / physics.policy_dt)))
         self.resample_steps = max(1, int(round(s.commands.resample_s / physics.policy_dt)))

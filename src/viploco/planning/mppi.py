@@ -61,12 +61,13 @@ sequential model steps, each a handful of small kernels, and on XLA:GPU every it
 while loop (what a rolled ``lax.scan`` lowers to) costs a host round-trip for its predicate.
 Two measures shorten that chain without changing what is computed:
 
-* **Full unrolls.** ``unroll_horizon`` unrolls the H-step scans of the candidate rollouts and
-  of the policy rollouts, ``unroll_iterations`` the scan over the N iterations. The planner is
-  then one straight-line program (no while loops), which XLA:GPU can fuse across steps and
-  launch from command buffers (CUDA graphs). The price is compile time, growing with N · H
-  (on CPU, go1 at the paper's sizes: about 15 s → 40 s for the control step); set both False
-  for quick CPU runs, the plans are the same.
+* **Full unrolls** (off by default). ``unroll_horizon`` unrolls the H-step scans of the
+  candidate and policy rollouts, ``unroll_iterations`` the scan over the N iterations: one
+  straight-line program without while loops. Measured on an H100 (go1, paper sizes, one
+  robot, 2026-12-12): 10.34 ms per control step unrolled vs 10.30 ms rolled, with 80 s vs 9 s
+  of compilation. So the while-loop overhead does not bound the latency; by elimination the
+  chain of small kernels inside every model step does (experiments/bench/NOTES.md). The plans
+  are the same.
 * **Iteration 0 batched with the fixed candidates.** The fixed set (policy trajectories and
   shifted previous mean) does not depend on any iteration, and iteration 0's samples depend
   only on (μ_0, σ_0), i.e. on the policy rollouts and the previous plan. Both are scored in
@@ -164,9 +165,10 @@ class MPPIConfig:
     """Add the current mean (each iteration) and the shifted previous mean as candidates."""
     fallback_to_best: bool = True
     """Apply the best candidate (Deb's rules) when the final mean is infeasible and worse."""
-    unroll_horizon: bool = True
-    """Fully unroll the H-step scans of the candidate and policy rollouts (see "Latency")."""
-    unroll_iterations: bool = True
+    unroll_horizon: bool = False
+    """Fully unroll the H-step scans of the candidate and policy rollouts (see "Latency": no
+    gain measured on the H100, 9x the compile time)."""
+    unroll_iterations: bool = False
     """Fully unroll the scan over the N MPPI iterations (see "Latency")."""
 
     def __post_init__(self) -> None:
