@@ -18,6 +18,12 @@ def device_name() -> str:
     return f"{d.platform}:{getattr(d, 'device_kind', d.platform)}"
 
 
+def peak_device_memory_bytes() -> int | None:
+    """Peak memory in use on this process's first local device so far [bytes]; None where
+    the backend keeps no statistics (CPU)."""
+    return (jax.local_devices()[0].memory_stats() or {}).get("peak_bytes_in_use")
+
+
 def time_call(fn: Callable[[], Any], repeats: int) -> tuple[float, float]:
     """(compile+first-run seconds, median seconds of ``repeats`` further runs); blocks on results."""
     t0 = time.perf_counter()

@@ -13,7 +13,7 @@ Components are timed as separate jitted calls on the same inputs:
 * ``elite_update``: elite selection + weighted refit, times the iterations.
 
 ``compile_s`` is the first (tracing + compiling) call of the whole control step; with the
-planner's default full unrolls (``MPPIConfig.unroll_horizon`` / ``unroll_iterations``,
+planner's optional full unrolls (``MPPIConfig.unroll_horizon`` / ``unroll_iterations``,
 reported in the row) it grows with N · H.
 """
 
@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from viploco import model as im
-from viploco.bench.common import device_name
+from viploco.bench.common import device_name, peak_device_memory_bytes
 from viploco.env.factory import build_env
 from viploco.planning.model_adapter import internal_model_planner, robot_limits
 from viploco.planning.mppi import (
@@ -41,21 +41,21 @@ from viploco.planning.mppi import (
 )
 
 
-def _median_ms(fn, args, repeats: int) -> float:
+def _timed(fn, args, repeats: int) -> tuple[float, float]:
+    """(first call [s], compilation included; median of ``repeats`` further calls [ms])."""
+    t0 = time.perf_counter()
     jax.block_until_ready(fn(*args))
+    first_s = time.perf_counter() - t0
     ts = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         jax.block_until_ready(fn(*args))
         ts.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(ts)
+    return first_s, 1e3 * statistics.median(ts)
 
 
-def _peak_mem_gb() -> float | None:
-    """Peak device memory of this process so far [GB] (None where the backend has no stats)."""
-    stats = jax.local_devices()[0].memory_stats() or {}
-    peak = stats.get("peak_bytes_in_use")
-    return None if peak is None else peak / 1e9
+def _median_ms(fn, args, repeats: int) -> float:
+    return _timed(fn, args, repeats)[1]
 
 
 def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelConfig,
@@ -87,18 +87,15 @@ def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelC
             params, pstate, y, keys, pm, limits, cfg)
         return act, pstate, y
 
-    args = (params, y_prev, pstate, keys)
-    t0 = time.perf_counter()
-    jax.block_until_ready(control_step(*args))
-    compile_s = time.perf_counter() - t0
-    total = _median_ms(control_step, args, repeats)
+    compile_s, total = _timed(control_step, (params, y_prev, pstate, keys), repeats)
+    peak = peak_device_memory_bytes()
     row: dict[str, Any] = {
         "device": device_name(), "robot": robot, "robots": B, "ms_per_step": total,
         "compile_s": compile_s, "horizon": cfg.horizon, "iterations": cfg.iterations,
         "samples": cfg.num_samples, "policy_samples": cfg.policy_samples,
         "elites": cfg.num_elites, "latent_samples": cfg.latent_samples,
         "unroll_horizon": cfg.unroll_horizon, "unroll_iterations": cfg.unroll_iterations,
-        "peak_mem_gb": _peak_mem_gb(),
+        "peak_mem_gb": None if peak is None else peak / 1e9,
     }
     if B == 1:
         enc = jax.jit(lambda p: im.embed(p, proprio, depth))

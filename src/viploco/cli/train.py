@@ -25,6 +25,7 @@ import jax
 import numpy as np
 import tyro
 
+from viploco.bench.common import peak_device_memory_bytes
 from viploco.training.config import PRESETS, ExperimentConfig, config_to_dict
 
 
@@ -114,9 +115,9 @@ def run(args: TrainArgs) -> Path:
                 raise
             sps = cfg.train.num_envs * cfg.ppo.steps_per_env / dt
             metrics = {k: float(np.asarray(v)) for k, v in metrics.items()}
-            stats = jax.devices()[0].memory_stats() or {}
-            if "peak_bytes_in_use" in stats:
-                metrics["perf/peak_device_mem_gb"] = stats["peak_bytes_in_use"] / 2**30
+            peak = peak_device_memory_bytes()
+            if peak is not None:
+                metrics["perf/peak_device_mem_gb"] = peak / 2**30
             metrics.update({"perf/env_steps_per_s": sps, "perf/iteration_s": dt,
                             "perf/env_steps": float(np.asarray(ts.env_steps)),
                             "perf/wall_s": time.perf_counter() - t_start})
