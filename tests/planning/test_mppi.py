@@ -19,6 +19,7 @@ import pytest
 from viploco.planning.benchmark import bench_planner
 from viploco.planning.constraints import ConstraintLimits, StateLayout
 from viploco.planning.mppi import (
+    MatmulPrecision,
     MPPIConfig,
     PlannerModel,
     PlanState,
@@ -468,3 +469,36 @@ def test_unrolled_planner_has_no_rolled_loops():
     assert sorted(_rolled_loops(jaxpr(plan, rolled))) == [("scan", h)] * 5 + [("scan", n - 1)]
     assert sorted(_rolled_loops(jaxpr(_reference_plan, rolled))) == (
         [("scan", h)] * 5 + [("scan", n)])
+
+
+def _dot_precisions(jaxpr) -> list:
+    """``precision`` of every dot_general in ``jaxpr`` (recursively)."""
+    out = []
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "dot_general":
+            out.append(eqn.params["precision"])
+        for v in eqn.params.values():
+            for sub in v if isinstance(v, tuple) else (v,):
+                if hasattr(sub, "eqns"):
+                    out += _dot_precisions(getattr(sub, "jaxpr", sub))
+    return out
+
+
+def test_matmul_precision_reaches_every_product_of_the_plan():
+    """With ``matmul_precision`` set, every matrix product traced inside the plan (here the
+    toy reward's) carries that dot algorithm; the default leaves them to the backend."""
+    mat = dataclasses.replace(
+        TOY, reward=lambda p, y, a: -jnp.sum((jnp.eye(2) @ y["q"] - p["target"]) ** 2))
+    args = (PARAMS, init_plan_state(SMALL, 2), Y0, jax.random.PRNGKey(0), mat, _limits())
+
+    def precisions(cfg):
+        return _dot_precisions(jax.make_jaxpr(plan, static_argnums=(4, 6))(*args, cfg).jaxpr)
+
+    default = precisions(SMALL)
+    assert default and all(p is None for p in default)
+    bf16 = precisions(dataclasses.replace(SMALL, matmul_precision=MatmulPrecision.BF16))
+    assert len(bf16) == len(default)
+    assert {str(p) for p in bf16} == {"BF16_BF16_F32"}
+    assert MPPIConfig(matmul_precision="f32").matmul_precision is MatmulPrecision.F32
+    with pytest.raises(ValueError, match="matmul_precision"):
+        MPPIConfig(matmul_precision="fp8")

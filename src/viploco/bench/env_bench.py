@@ -87,7 +87,8 @@ def bench_env(env: LocomotionEnv, envs: int, steps: int, repeats: int, terrain: 
         "device": device_name(), "robot": env.spec.name, "envs": envs, "terrain": terrain,
         "control_steps_per_s": full_sps, "physics_control_steps_per_s": bare_sps,
         "ratio": full_sps / bare_sps, "steps_per_call": steps,
-        "terrain_slots": env.terrain.physics_slots,
+        "terrain_slots": len(env.index.terrain_geoms),
+        "slots_per_foot": int((env.index.terrain_slot_foot == 0).sum()),  # 0: shared window
         "bare_terrain": "flat" if bare_env is not None else terrain,
         "collide_penalty_bodies": env.physics.collide_penalty_bodies,
         "solver_iterations": env.physics.solver_iterations,

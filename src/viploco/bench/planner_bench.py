@@ -36,6 +36,7 @@ from viploco.planning.mppi import (
     evaluate,
     fit_gaussian,
     init_plan_state,
+    matmul_scope,
     plan,
     select_elites,
 )
@@ -95,6 +96,7 @@ def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelC
         "samples": cfg.num_samples, "policy_samples": cfg.policy_samples,
         "elites": cfg.num_elites, "latent_samples": cfg.latent_samples,
         "unroll_horizon": cfg.unroll_horizon, "unroll_iterations": cfg.unroll_iterations,
+        "matmul_precision": cfg.matmul_precision.value,
         "peak_mem_gb": None if peak is None else peak / 1e9,
     }
     if B == 1:
@@ -108,7 +110,11 @@ def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelC
         acts = jnp.zeros((C, cfg.horizon, na))
         skeys = jax.random.split(key, cfg.latent_samples * cfg.horizon).reshape(
             cfg.latent_samples, cfg.horizon, -1)
-        ev = jax.jit(lambda p: evaluate(p, y1, acts, skeys, pm, limits, cfg))
+        def ev_fn(p):
+            with matmul_scope(cfg):
+                return evaluate(p, y1, acts, skeys, pm, limits, cfg)
+
+        ev = jax.jit(ev_fn)
         rets = jax.random.normal(key, (C,))
         viol = jnp.zeros((C,))
 

@@ -25,7 +25,7 @@ from viploco.env.config import EnvConfig
 from viploco.env.randomization import apply_domain, sample_domain
 from viploco.env.rewards import RewardContext, check_scales, compute_reward
 from viploco.env.state import EnvInfo, EnvState, Observation
-from viploco.robots.model import build_mj_model
+from viploco.robots.model import build_mj_model, feet_only
 from viploco.robots.spec import RobotSpec, load_spec
 from viploco.sensing.camera import quat_to_rot
 from viploco.env.terrain_hooks import FlatTerrainHooks, TerrainHooks
@@ -52,6 +52,7 @@ class _Consts:
     term_geoms: jax.Array
     term_owner: jax.Array
     terrain_geoms: jax.Array
+    foot_home_offset: jax.Array
 
 
 class LocomotionEnv:
@@ -65,7 +66,10 @@ class LocomotionEnv:
         self.terrain = terrain if terrain is not None else FlatTerrainHooks()
         physics = cfg.physics
         self.physics = physics
-        self.mj_model, self.index = build_mj_model(self.spec, physics, self.terrain.physics_slots)
+        # Feet-only solver contacts: per-foot terrain slots where the terrain offers them.
+        per_foot = self.terrain.slots_per_foot if feet_only(physics) else 0
+        self.mj_model, self.index = build_mj_model(
+            self.spec, physics, 0 if per_foot else self.terrain.physics_slots, per_foot)
         self.sys = mjx.put_model(self.mj_model, impl="jax")
         self._data0 = mjx.make_data(self.sys)
         s, ix = self.spec, self.index
@@ -82,6 +86,7 @@ class LocomotionEnv:
             term_geoms=jnp.asarray(ix.termination_geoms),
             term_owner=jnp.zeros(len(ix.termination_geoms), jnp.int32),
             terrain_geoms=jnp.asarray(np.concatenate([[ix.floor_geom], ix.terrain_geoms])),
+            foot_home_offset=jnp.asarray(ix.foot_home_offset, jnp.float32),
         )
         self.num_feet = len(ix.foot_geoms)
         self.num_penalty = len(s.penalty_bodies)
@@ -188,7 +193,8 @@ class LocomotionEnv:
         action = jnp.clip(action, -s.action_clip, s.action_clip)
         target = jnp.where(c.is_pos, c.q0 + c.action_scale * action, c.action_scale * action)
         sys = apply_domain(self.sys, info.domain, self.index.foot_geoms, self.index.base_body)
-        sys = self.terrain.apply_physics(sys, info.terrain, state.data.qpos[0:3], self.index)
+        sys = self.terrain.apply_physics(sys, info.terrain, state.data.qpos[0:3],
+                                         self._feet_now(state), self.index)
         kp = c.kp * info.domain.kp_scale
         kd = c.kd * info.domain.kd_scale
         r = cfg.randomization
@@ -297,6 +303,14 @@ class LocomotionEnv:
         info = info.replace(history=obs.history, depth=obs.depth)
         return EnvState(data=data, obs=obs, reward=reward, done=done, terminated=terminated,
                         truncated=truncated, info=info, metrics=metrics)
+
+    def _feet_now(self, state: EnvState) -> jax.Array:
+        """(nf, 3) world foot positions at the start of a step [m]: the last substep's
+        kinematics, or at an episode's first step (no physics yet: ``geom_xpos`` is stale)
+        the home-pose offsets placed with the base pose."""
+        qpos = state.data.qpos
+        home = qpos[0:3] + self.c.foot_home_offset @ quat_to_rot(qpos[3:7]).T
+        return jnp.where(state.info.step == 0, home, state.data.geom_xpos[self.c.foot_geoms])
 
     def _body_contacts(self, data: mjx.Data, forces: jax.Array,
                        terrain: Any) -> tuple[jax.Array, jax.Array]:

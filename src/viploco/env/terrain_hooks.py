@@ -18,7 +18,9 @@ from viploco.robots.model import RobotIndex
 
 class TerrainHooks(Protocol):
     physics_slots: int
-    """Terrain box slots the physics model needs."""
+    """Terrain box slots of the shared window (every colliding body against each)."""
+    slots_per_foot: int
+    """Slots per foot when only the feet collide in the solver (0 = the shared window)."""
     depth_shape: tuple[int, int]
     """(H, W) of the depth image."""
 
@@ -27,7 +29,11 @@ class TerrainHooks(Protocol):
     def heading_mode(self, terrain: Any) -> jax.Array: ...
     def level(self, terrain: Any) -> jax.Array: ...
     def apply_physics(self, sys: mjx.Model, terrain: Any, base_pos: jax.Array,
-                      index: RobotIndex) -> mjx.Model: ...
+                      feet_pos: jax.Array, index: RobotIndex) -> mjx.Model:
+        """The model with the terrain slots (``index.terrain_geoms``, owners
+        ``index.terrain_slot_foot``) filled for this policy step; ``base_pos (3,)``,
+        ``feet_pos (nf, 3)`` world positions [m] at the start of the step."""
+        ...
     def feet_on_edge(self, terrain: Any, feet_pos: jax.Array) -> jax.Array: ...
     def touches(self, terrain: Any, points: jax.Array, radius: jax.Array) -> jax.Array: ...
     def constraint_active(self, terrain: Any, min_level: int) -> jax.Array: ...
@@ -44,6 +50,7 @@ class FlatTerrainHooks:
     """Flat ground (the floor plane at z = 0), free yaw commands, no depth camera."""
 
     physics_slots = 0
+    slots_per_foot = 0
     depth_shape = (0, 0)
 
     def initial(self, key: jax.Array) -> Any:
@@ -60,7 +67,7 @@ class FlatTerrainHooks:
         return terrain
 
     def apply_physics(self, sys: mjx.Model, terrain: Any, base_pos: jax.Array,
-                      index: RobotIndex) -> mjx.Model:
+                      feet_pos: jax.Array, index: RobotIndex) -> mjx.Model:
         return sys
 
     def feet_on_edge(self, terrain: Any, feet_pos: jax.Array) -> jax.Array:

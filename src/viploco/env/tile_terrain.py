@@ -9,6 +9,11 @@ of terrain geoms; the window keeps it at ``physics_slots`` whatever the tile hol
 while the depth camera, scan dots and feet-edge test read the whole tile.
 The window must cover everything a foot or the body can reach within one policy step:
 with 0.3 m stair treads, 6 slots span about ±0.9 m around the base.
+
+With feet-only solver contacts (the training default) each foot instead gets its own
+``slots_per_foot`` slots, filled with the boxes nearest that foot (3-D distance) and
+colliding with that foot alone (``viploco.robots.model``: collision bits per foot). The
+solver then sees nf x (1 + slots_per_foot) candidate pairs instead of nf x (1 + 6).
 """
 
 from __future__ import annotations
@@ -42,7 +47,15 @@ class TileTerrainConfig:
     curriculum_enabled: bool = True
     """Promote/demote levels at every reset; off for evaluation at a fixed level."""
     physics_slots: int = 6
-    """Terrain boxes the physics sees at once (streaming window)."""
+    """Terrain boxes the physics sees at once (shared streaming window, nearest the base)."""
+    slots_per_foot: int = 3
+    """With feet-only solver contacts (``PhysicsConfig.collide_*_bodies`` False): boxes
+    streamed for each foot, nearest that foot, colliding with it alone; replaces the shared
+    window (0 = always the shared window). Bodies colliding in the solver (evaluation's full
+    contacts) always use the shared window. 3: no foot touched a box outside its slots in
+    the coverage check (built-in Go1 policy, every tile type, levels 0/5/9); 2 is faster
+    but missed 0.8 % of foot contacts on the discrete tile (a foot on the corner of three
+    cells) and 0.03 % on climb (experiments/results/cpu_foot_slots/)."""
     edge_margin: float = 0.05
     """Horizontal distance to a box's top edge within which a foot is 'on an edge' [m]."""
     depth: DepthConfig = DepthConfig()
@@ -51,6 +64,8 @@ class TileTerrainConfig:
     def __post_init__(self) -> None:
         if self.physics_slots < 1:
             raise ValueError("TileTerrainConfig.physics_slots must be >= 1")
+        if self.slots_per_foot < 0:
+            raise ValueError("TileTerrainConfig.slots_per_foot must be >= 0 (0 = shared window)")
         if not 0 <= self.initial_level < NUM_LEVELS:
             raise ValueError(f"TileTerrainConfig.initial_level must be in 0..{NUM_LEVELS - 1}")
 
@@ -65,6 +80,17 @@ def nearest_boxes(terrain: Terrain, base_pos: jax.Array, k: int) -> jax.Array:
     return idx
 
 
+def nearest_boxes_3d(terrain: Terrain, points: jax.Array, k: int) -> jax.Array:
+    """(n, k) indices of the active boxes nearest each of ``points (n, 3)`` (3-D distance from
+    the point to the box volume), nearest first."""
+    local = jnp.einsum("kji,nkj->nki", terrain.box_rot,
+                       points[:, None, :] - terrain.box_center[None])
+    gap = jnp.maximum(jnp.abs(local) - terrain.box_half[None], 0.0)
+    dist = jnp.where(terrain.box_active[None], jnp.sum(gap * gap, axis=-1), jnp.inf)
+    _, idx = jax.lax.top_k(-dist, k)
+    return idx
+
+
 class TileTerrainHooks:
     """Env hooks (see :class:`viploco.env.terrain_hooks.TerrainHooks`) for box tiles."""
 
@@ -72,6 +98,7 @@ class TileTerrainHooks:
         self.cfg = cfg
         self.depth_cfg = dataclasses.replace(cfg.depth, far=far)
         self.physics_slots = cfg.physics_slots
+        self.slots_per_foot = cfg.slots_per_foot
         self.depth_shape = (self.depth_cfg.height, self.depth_cfg.width)
         probs = jnp.asarray(cfg.curriculum.proportions)
         self._logits = jnp.log(jnp.maximum(probs, 1e-12))
@@ -97,9 +124,14 @@ class TileTerrainHooks:
         return terrain.level
 
     def apply_physics(self, sys: mjx.Model, terrain: Terrain, base_pos: jax.Array,
-                      index: RobotIndex) -> mjx.Model:
-        idx = nearest_boxes(terrain, base_pos, self.physics_slots)
+                      feet_pos: jax.Array, index: RobotIndex) -> mjx.Model:
         g = index.terrain_geoms
+        owner = index.terrain_slot_foot
+        if len(owner) and owner[0] >= 0:  # per-foot slots (static layout, foot-major)
+            per_foot = len(owner) // feet_pos.shape[0]
+            idx = nearest_boxes_3d(terrain, feet_pos, per_foot).reshape(-1)
+        else:
+            idx = nearest_boxes(terrain, base_pos, len(g))
         pos = sys.geom_pos.at[g].set(terrain.box_center[idx])
         pos = pos.at[index.floor_geom, 2].set(terrain.ground_z)
         size = sys.geom_size.at[g].set(terrain.box_half[idx])

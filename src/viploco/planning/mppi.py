@@ -56,34 +56,44 @@ do.
 
 Latency
 -------
-One robot at the paper's sizes is latency-bound, not FLOP-bound: the cost is the chain of
-sequential model steps, each a handful of small kernels, and on XLA:GPU every iteration of a
-while loop (what a rolled ``lax.scan`` lowers to) costs a host round-trip for its predicate.
-Two measures shorten that chain without changing what is computed:
+One control step at the paper's settings is ~224 GFLOP (XLA's cost analysis,
+``experiments/bench/planner_flops.py``): 24,224 candidate model steps (prior step, reward
+head, constraint check; 9.2 MFLOP each at the paper's model sizes) plus 160 actor steps, in a
+chain of 64 sequential model steps (H policy, N · H iterations, H final mean). Measured on an
+H100 (2026-12-12): 10.3 ms for one robot, i.e. ~22 TFLOP/s sustained, against ~120 TFLOP/s
+for 1024 robots in one call (1.86 s; JAX's float32 default on that card is TF32 tensor
+cores). So one robot is bound by how poorly the ~521-row matrix products of each sequential
+step fill the GPU, not by the FLOPs themselves; 1024 robots by tensor-core throughput and the
+memory traffic of 0.5 M candidate states. Measures (all leave the plan the same unless noted):
 
 * **Full unrolls** (off by default). ``unroll_horizon`` unrolls the H-step scans of the
   candidate and policy rollouts, ``unroll_iterations`` the scan over the N iterations: one
   straight-line program without while loops. Measured on an H100 (go1, paper sizes, one
   robot, 2026-12-12): 10.34 ms per control step unrolled vs 10.30 ms rolled, with 80 s vs 9 s
-  of compilation. So the while-loop overhead does not bound the latency; by elimination the
-  chain of small kernels inside every model step does (experiments/bench/NOTES.md). The plans
-  are the same.
+  of compilation: the while-loop overhead does not bound the latency.
 * **Iteration 0 batched with the fixed candidates.** The fixed set (policy trajectories and
   shifted previous mean) does not depend on any iteration, and iteration 0's samples depend
   only on (μ_0, σ_0), i.e. on the policy rollouts and the previous plan. Both are scored in
   one batched rollout instead of two in sequence, leaving H (policy) + N · H (iterations) + H
   (final mean) sequential model steps instead of (N + 3) · H. Keys, candidates, elites and
   results are the same as scoring them separately.
+* **bf16 matrix products** (``matmul_precision``, default: the backend's). bfloat16 inputs
+  with float32 accumulation doubles the H100's tensor-core rate over TF32 and changes the
+  numbers (``experiments/bench/planner_precision_check.py`` compares the plans). Not yet
+  measured on a GPU (experiments/bench/NOTES.md).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import enum
 import functools
-from typing import Any, Callable
+from typing import Annotated, Any, Callable
 
 import jax
 import jax.numpy as jnp
+import tyro
 from flax import struct
 
 from viploco.planning.constraints import ConstraintLimits, constraint_violation
@@ -114,6 +124,31 @@ class PlannerModel:
     """``policy(params, y, key) -> (na,)``: sample of the expert actor rolled out in the model."""
     policy_mean: Callable[[Params, ModelState], jax.Array]
     """``policy_mean(params, y) -> (na,)``: mean action of the expert actor."""
+
+
+class MatmulPrecision(enum.Enum):
+    """How the planner's matrix products are computed (the model's weights stay float32)."""
+
+    DEFAULT = "default"
+    """The backend's default for float32: TF32 tensor cores on recent NVIDIA GPUs, float32
+    on CPU."""
+    BF16 = "bf16"
+    """bfloat16 inputs, float32 accumulation (``BF16_BF16_F32``): twice the tensor-core rate
+    of TF32 on an H100; CPUs compute it in float32."""
+    F32 = "f32"
+    """True float32 (``F32_F32_F32``), the slowest; for checking the others."""
+
+
+_DOT_ALGORITHM = {MatmulPrecision.BF16: "BF16_BF16_F32", MatmulPrecision.F32: "F32_F32_F32"}
+
+
+def matmul_scope(cfg: "MPPIConfig") -> contextlib.AbstractContextManager:
+    """Context that traces matrix products at ``cfg.matmul_precision`` (used by :func:`plan`;
+    wrap other planner pieces traced on their own, e.g. in benchmarks, the same way)."""
+    algorithm = _DOT_ALGORITHM.get(cfg.matmul_precision)
+    if algorithm is None:
+        return contextlib.nullcontext()
+    return jax.default_matmul_precision(algorithm)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,8 +205,19 @@ class MPPIConfig:
     gain measured on the H100, 9x the compile time)."""
     unroll_iterations: bool = False
     """Fully unroll the scan over the N MPPI iterations (see "Latency")."""
+    matmul_precision: Annotated[MatmulPrecision, tyro.conf.EnumChoicesFromValues] = (
+        MatmulPrecision.DEFAULT)
+    """Precision of every matrix product inside :func:`plan` (see "Latency")."""
 
     def __post_init__(self) -> None:
+        if isinstance(self.matmul_precision, str):
+            try:
+                object.__setattr__(self, "matmul_precision",
+                                   MatmulPrecision(self.matmul_precision))
+            except ValueError as err:
+                raise ValueError(
+                    f"MPPIConfig.matmul_precision={self.matmul_precision!r} is unknown; use one "
+                    f"of {[p.value for p in MatmulPrecision]}.") from err
         ints = dict(horizon=1, iterations=1, num_samples=0, policy_samples=1, num_elites=1,
                     latent_samples=1, shift_steps=0)
         for name, low in ints.items():
@@ -416,6 +462,14 @@ def plan(params: Params, plan_state: PlanState, y0: ModelState, key: jax.Array,
         ``std_first`` (na,) σ of the first planned action, ``policy_mean_first`` (na,) the
         mean first action of the policy trajectories (μ_RL[0]).
     """
+    with matmul_scope(cfg):
+        return _plan(params, plan_state, y0, key, model, limits, cfg)
+
+
+def _plan(params: Params, plan_state: PlanState, y0: ModelState, key: jax.Array,
+          model: PlannerModel, limits: ConstraintLimits,
+          cfg: MPPIConfig) -> tuple[jax.Array, PlanState, dict[str, jax.Array]]:
+    """:func:`plan` at the precision already set."""
     h, na = cfg.horizon, limits.action_low.shape[0]
     if plan_state.mean.shape != (h, na):
         raise ValueError(

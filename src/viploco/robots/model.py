@@ -5,7 +5,11 @@ The env instead computes joint torques itself (PD with per-env randomised gains
 and motor strength, as legged_gym does), so the actuators are turned into plain
 torque motors here, with ``ctrlrange = ±torque_limit``. A floor plane and ``K``
 terrain box slots are added to the world body; their pose and size are per-env
-model fields that the env streams in (see ``viploco.env.terrain_physics``).
+model fields that the env streams in (see ``viploco.env.tile_terrain``). The slots are
+either one shared window (every colliding body against every slot) or, with feet-only
+solver contacts, a few slots per foot that collide with that foot alone (collision bits
+``FOOT_SLOT_BIT0 << foot``), so the solver's candidate pairs grow with feet x slots-per-foot
+instead of feet x all slots.
 """
 
 from __future__ import annotations
@@ -21,6 +25,10 @@ from viploco.terrain.tiles import PARKED_Z
 # Collision groups (bit masks) shared with the robot MJCFs (robots/*/README.md).
 FOOT_BIT, PENALTY_BIT, TERMINATION_BIT = 1, 2, 4
 TERRAIN_CONTYPE = FOOT_BIT | PENALTY_BIT | TERMINATION_BIT
+FOOT_SLOT_BIT0 = 8
+"""Per-foot terrain slots: foot i and its own slots share the bit ``FOOT_SLOT_BIT0 << i``."""
+MAX_SLOT_FEET = 28
+"""Feet that can have their own slots (bits 3..30 of MuJoCo's int32 collision masks)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,6 +91,12 @@ class RobotIndex:
     floor_geom: int
     terrain_geoms: np.ndarray
     """(K,) geom ids of the streamed terrain box slots."""
+    terrain_slot_foot: np.ndarray
+    """(K,) which foot (index into ``foot_geoms``) each slot belongs to; -1 = shared window
+    slot (colliding with every colliding body)."""
+    foot_home_offset: np.ndarray
+    """(nf, 3) foot geom centres in the base frame at the ``home`` pose [m] (where the feet
+    are when an episode starts, before any physics step has placed them)."""
     camera_site: int
     imu_site: int
     home_qpos: np.ndarray
@@ -98,21 +112,45 @@ def _named(m: mujoco.MjModel, objtype: mujoco.mjtObj, name: str, what: str, spec
     return idx
 
 
-def build_mj_model(spec: RobotSpec, physics: PhysicsConfig,
-                   terrain_slots: int = 0) -> tuple[mujoco.MjModel, RobotIndex]:
-    """Compile the robot plus floor and ``terrain_slots`` terrain box geoms into an env-ready
-    MjModel (the terrain decides the slot count: ``TerrainHooks.physics_slots``)."""
-    if terrain_slots < 0:
-        raise ValueError("build_mj_model: terrain_slots must be >= 0")
+def feet_only(physics: PhysicsConfig) -> bool:
+    """True when the solver collides only the feet with the terrain."""
+    return not (physics.collide_penalty_bodies or physics.collide_termination_bodies)
+
+
+def build_mj_model(spec: RobotSpec, physics: PhysicsConfig, terrain_slots: int = 0,
+                   slots_per_foot: int = 0) -> tuple[mujoco.MjModel, RobotIndex]:
+    """Compile the robot plus floor and terrain box geoms into an env-ready MjModel.
+
+    ``terrain_slots`` shared window slots (every colliding body against each), or, when
+    ``slots_per_foot > 0`` (needs feet-only contacts, :func:`feet_only`), ``slots_per_foot``
+    slots for each foot that collide with that foot only; the terrain decides
+    (``TerrainHooks.physics_slots`` / ``slots_per_foot``).
+    """
+    if terrain_slots < 0 or slots_per_foot < 0:
+        raise ValueError("build_mj_model: terrain_slots and slots_per_foot must be >= 0")
+    if slots_per_foot and terrain_slots:
+        raise ValueError("build_mj_model: give terrain_slots (shared window) or slots_per_foot "
+                         "(per-foot slots), not both")
+    if slots_per_foot and not feet_only(physics):
+        raise ValueError("build_mj_model: per-foot terrain slots need feet-only solver contacts "
+                         "(PhysicsConfig.collide_penalty_bodies/collide_termination_bodies "
+                         "False); use the shared window (slots_per_foot=0) otherwise")
+    nfeet = len(spec.feet_geoms)
+    if slots_per_foot and nfeet > MAX_SLOT_FEET:
+        raise RobotSpecError(f"robot {spec.name!r}: {nfeet} feet; per-foot terrain slots "
+                             f"support at most {MAX_SLOT_FEET} (use the shared window)")
+    slot_foot = (np.repeat(np.arange(nfeet), slots_per_foot) if slots_per_foot
+                 else np.full(terrain_slots, -1))
     ms = mujoco.MjSpec.from_file(str(spec.mjcf_path))
     world = ms.worldbody
     world.add_geom(
         name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], pos=[0, 0, 0],
         contype=TERRAIN_CONTYPE, conaffinity=0, friction=[1.0, 0.005, 0.0001], rgba=[0.5, 0.55, 0.6, 1])
-    for i in range(terrain_slots):
+    for i, foot in enumerate(slot_foot):
         world.add_geom(
             name=f"terrain_box_{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.1, 0.1, 0.1],
-            pos=[0, 0, PARKED_Z - 10.0 * i], contype=TERRAIN_CONTYPE, conaffinity=0,
+            pos=[0, 0, PARKED_Z - 10.0 * i],
+            contype=TERRAIN_CONTYPE if foot < 0 else FOOT_SLOT_BIT0 << int(foot), conaffinity=0,
             friction=[1.0, 0.005, 0.0001], rgba=[0.6, 0.5, 0.4, 1])
     if not ms.materials:
         ms.add_material(name="viploco_default")  # mjx.ray needs a material (design.md)
@@ -159,6 +197,16 @@ def build_mj_model(spec: RobotSpec, physics: PhysicsConfig,
                            for n in spec.feet_geoms])
     # Feet win friction mixing, so per-env foot friction DR applies to foot-terrain contacts.
     m.geom_priority[foot_geoms] = 1
+    if slots_per_foot:
+        robot = m.geom_bodyid != 0
+        high = (m.geom_contype[robot] | m.geom_conaffinity[robot]) & ~TERRAIN_CONTYPE
+        if np.any(high):
+            raise RobotSpecError(
+                f"robot {spec.name!r}: {spec.mjcf} uses collision bits >= {FOOT_SLOT_BIT0}, which "
+                "the env reserves for per-foot terrain slots; use only bits 1/2/4 (feet, "
+                "penalty, termination bodies)")
+        for i, g in enumerate(foot_geoms):
+            m.geom_conaffinity[g] |= FOOT_SLOT_BIT0 << i
 
     pen_bodies = [_named(m, mujoco.mjtObj.mjOBJ_BODY, n, "penalty body", spec)
                   for n in spec.penalty_bodies]
@@ -178,7 +226,7 @@ def build_mj_model(spec: RobotSpec, physics: PhysicsConfig,
 
     floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
     terrain = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"terrain_box_{i}")
-                        for i in range(terrain_slots)], dtype=np.int64)
+                        for i in range(len(slot_foot))], dtype=np.int64)
     key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
     if key >= 0:
         home = m.key_qpos[key].copy()
@@ -186,12 +234,17 @@ def build_mj_model(spec: RobotSpec, physics: PhysicsConfig,
         home = m.qpos0.copy()
         home[qpos_joint] = spec.nominal_q
         home[2] = spec.nominal_base_height
+    d = mujoco.MjData(m)
+    d.qpos[:] = home
+    mujoco.mj_kinematics(m, d)
+    foot_offset = (d.geom_xpos[foot_geoms] - d.xpos[base]) @ d.xmat[base].reshape(3, 3)
     index = RobotIndex(
         qpos_joint=qpos_joint, qvel_joint=qvel_joint, joint_range=joint_range, base_body=base,
         foot_geoms=foot_geoms, penalty_geoms=np.array(pen_geoms, dtype=np.int64),
         penalty_geom_body=np.array(pen_owner, dtype=np.int64),
         termination_geoms=np.array(term_geoms, dtype=np.int64), floor_geom=floor,
-        terrain_geoms=terrain,
+        terrain_geoms=terrain, terrain_slot_foot=slot_foot.astype(np.int64),
+        foot_home_offset=foot_offset,
         camera_site=_named(m, mujoco.mjtObj.mjOBJ_SITE, spec.camera_site, "camera site", spec),
         imu_site=_named(m, mujoco.mjtObj.mjOBJ_SITE, spec.imu_site, "imu site", spec),
         home_qpos=home,
