@@ -3,11 +3,11 @@
 # the levers written on CPU, each against its baseline in the same call (any card):
 #   1. Go1 mixed terrain, 4096 envs: per-foot slots (default 3 per foot; and 2) vs the shared
 #      6-box window (--tiles.slots-per-foot 0); Go1 flat feet-only for the ratio;
-#   2. planner, 1 robot, paper settings: backend default (TF32) vs bf16 vs f32 matmuls;
-#      1024 robots bf16; the plans' agreement (planner_precision_check.py);
-#   3. Go1 training speed with 2 model updates of 80 sequences (per-foot slots on).
-# Needs .whl/ (carried; see gpu_setup.sh for the list). About 9.5 minutes on an H100.
-# Fetch: $OUT/bench/*.json -> experiments/results/gpu_<card>_<date>_s4/, $OUT/run_2x80/*.
+#   2. planner, 1 robot, paper settings: backend default (TF32) vs bf16 vs f32 matmuls, and
+#      scoring after the rollout (alone, with bf16); 1024 robots bf16; the plans' agreement
+#      (planner_precision_check.py);
+# Needs .whl/ (carried; see gpu_setup.sh for the list). About 8 minutes on an H100.
+# Fetch: $OUT/bench/*.json -> experiments/results/gpu_<card>_<date>_s4/.
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
 export JAX_COMPILATION_CACHE_DIR=/tmp/jaxcache
@@ -21,12 +21,9 @@ P="$B planner --robot go1 --repeats 5"
 run 60 $P --robots 1 --out $OUT/bench/planner_1_default.json
 run 60 $P --robots 1 --mppi.matmul-precision bf16 --out $OUT/bench/planner_1_bf16.json
 run 60 $P --robots 1 --mppi.matmul-precision f32 --out $OUT/bench/planner_1_f32.json
+run 60 $P --robots 1 --mppi.score-after-rollout --out $OUT/bench/planner_1_after.json
+run 60 $P --robots 1 --mppi.score-after-rollout --mppi.matmul-precision bf16 --out $OUT/bench/planner_1_after_bf16.json
 run 60 $P --robots 1024 --repeats 2 --mppi.matmul-precision bf16 --out $OUT/bench/planner_1024_bf16.json
 run 60 python3 experiments/bench/planner_precision_check.py --robots 8 --out $OUT/bench/planner_precision.json
-echo "=== $(date +%T) training (2 x 80 model updates, per-foot slots)"
-timeout 150 python3 -m viploco.cli.train --robot go1 --preset quick --iterations 100000 \
-  --train.model-updates 2 --train.model-batch 80 --train.checkpoint-every 1000 --no-tensorboard \
-  --time-limit-s 135 --out $OUT/run_2x80 2>&1 | grep -v -i "import warp\|mujoco_warp" \
-  | tr '\r' '\n' | awk '/limit|rror|run folder/' | tail -5
-rm -rf $OUT/run_2x80/checkpoints $OUT/run_2x80/policy; ls -la $OUT $OUT/bench $OUT/run_2x80
+ls -la $OUT $OUT/bench
 echo "=== $(date +%T) done"

@@ -1,10 +1,12 @@
-"""Does bf16 matrix arithmetic change the plans? (Run on the GPU; on CPU both are float32.)
+"""Do bf16 matrix arithmetic or scoring after the rollout change the plans? (Run on the GPU;
+on CPU every precision computes float32.)
 
     python experiments/bench/planner_precision_check.py [--robots 8] [--out FILE]
 
 The built-in Go1 policy's internal model, model states from the first observation of
-``--robots`` Go1 envs on mixed tiles, one planner call at the paper's settings per precision
-with the same keys. Reports, against the float32 (``F32_F32_F32``) plan: the largest and mean
+``--robots`` Go1 envs on mixed tiles, one planner call at the paper's settings per variant
+(each matmul precision; the default precision with ``score_after_rollout``) with the same
+keys. Reports, against the float32 (``F32_F32_F32``) plan: the largest and mean
 absolute difference of the applied first action (action units: the policy's normalised
 joint offsets), of the predicted return of the final mean, and whether feasibility agreed.
 """
@@ -46,20 +48,21 @@ def main() -> None:
     pm, limits = internal_model_planner(), robot_limits(env.spec, env.index)
     keys = jax.random.split(jax.random.PRNGKey(2), B)
     out = {}
-    for prec in MatmulPrecision:
-        cfg = MPPIConfig(matmul_precision=prec)
+    variants = {p.value: MPPIConfig(matmul_precision=p) for p in MatmulPrecision}
+    variants["default+score_after_rollout"] = MPPIConfig(score_after_rollout=True)
+    for name, cfg in variants.items():
         ps = jax.tree.map(lambda x: jnp.broadcast_to(x, (B,) + x.shape),
                           init_plan_state(cfg, env.action_size))
         fn = jax.jit(jax.vmap(plan, in_axes=(None, 0, 0, 0, None, None, None)),
                      static_argnums=(4, 6))
         act, _, info = fn(mp, ps, y, keys, pm, limits, cfg)
-        out[prec] = (np.asarray(act), np.asarray(info["plan_return"]),
+        out[name] = (np.asarray(act), np.asarray(info["plan_return"]),
                      np.asarray(info["plan_feasible"]))
-    ref = out[MatmulPrecision.F32]
+    ref = out[MatmulPrecision.F32.value]
     rows = []
-    for prec, (act, ret, feas) in out.items():
+    for name, (act, ret, feas) in out.items():
         rows.append({"device": str(jax.devices()[0].device_kind), "robots": B,
-                     "matmul_precision": prec.value,
+                     "variant": name,
                      "max_abs_action_diff": float(np.abs(act - ref[0]).max()),
                      "mean_abs_action_diff": float(np.abs(act - ref[0]).mean()),
                      "max_abs_return_diff": float(np.abs(ret - ref[1]).max()),

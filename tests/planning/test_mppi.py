@@ -29,6 +29,7 @@ from viploco.planning.mppi import (
     _rollout,
     _split_grid,
     _weighted,
+    dot_algorithm,
     evaluate,
     fit_gaussian,
     init_plan_state,
@@ -407,12 +408,22 @@ def small_cases():
     rolled = dataclasses.replace(SMALL, **ROLLED)
     return dict(reference=_batched(_reference_plan, rolled)(*args),
                 rolled=_batched(plan, rolled)(*args),
-                unrolled=_batched(plan, dataclasses.replace(SMALL, **UNROLLED))(*args))
+                unrolled=_batched(plan, dataclasses.replace(SMALL, **UNROLLED))(*args),
+                scored_after=_batched(plan, dataclasses.replace(
+                    rolled, score_after_rollout=True), NOISY)(*args),
+                rolled_noisy=_batched(plan, rolled, NOISY)(*args))
 
 
 def test_unroll_options_do_not_change_the_plan(small_cases):
     assert not (SMALL.unroll_horizon or SMALL.unroll_iterations)    # the defaults: rolled
     _assert_same_plan(small_cases["unrolled"], small_cases["rolled"], 1e-5, 1e-5)
+
+
+def test_scoring_after_the_rollout_does_not_change_the_plan(small_cases):
+    """Rewards and violations of the stacked states, summed in the sequential order: the same
+    plans as scoring inside the chain (noisy latents, so the step keys matter too)."""
+    assert not SMALL.score_after_rollout
+    _assert_same_plan(small_cases["scored_after"], small_cases["rolled_noisy"], 1e-6, 1e-6)
 
 
 def test_plan_matches_reference_implementation(small_cases):
@@ -496,9 +507,16 @@ def test_matmul_precision_reaches_every_product_of_the_plan():
 
     default = precisions(SMALL)
     assert default and all(p is None for p in default)
-    bf16 = precisions(dataclasses.replace(SMALL, matmul_precision=MatmulPrecision.BF16))
-    assert len(bf16) == len(default)
-    assert {str(p) for p in bf16} == {"BF16_BF16_F32"}
+    f32 = precisions(dataclasses.replace(SMALL, matmul_precision=MatmulPrecision.F32))
+    assert len(f32) == len(default)
+    assert {str(p) for p in f32} == {"F32_F32_F32"}
     assert MPPIConfig(matmul_precision="f32").matmul_precision is MatmulPrecision.F32
     with pytest.raises(ValueError, match="matmul_precision"):
         MPPIConfig(matmul_precision="fp8")
+
+
+def test_dot_algorithm_per_backend():
+    assert dot_algorithm(MatmulPrecision.BF16, "gpu") == "BF16_BF16_F32"
+    assert dot_algorithm(MatmulPrecision.BF16, "cpu") is None   # XLA:CPU lacks it for some dots
+    assert dot_algorithm(MatmulPrecision.F32, "cpu") == "F32_F32_F32"
+    assert dot_algorithm(MatmulPrecision.DEFAULT, "gpu") is None

@@ -97,6 +97,7 @@ def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelC
         "elites": cfg.num_elites, "latent_samples": cfg.latent_samples,
         "unroll_horizon": cfg.unroll_horizon, "unroll_iterations": cfg.unroll_iterations,
         "matmul_precision": cfg.matmul_precision.value,
+        "score_after_rollout": cfg.score_after_rollout,
         "peak_mem_gb": None if peak is None else peak / 1e9,
     }
     if B == 1:

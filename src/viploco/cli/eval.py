@@ -153,8 +153,10 @@ def run(args: EvalArgs) -> Path:
     parallel = len(terrains) * len(levels) * episodes if args.batch_cells else episodes
     # Candidates' model states are live one horizon step at a time (a forward scan keeps only
     # its carry): candidates x (deter + stoch) floats x ~8 for the GRU/head intermediates.
+    # With score_after_rollout the H states of every candidate are kept as well.
+    live = 8 + (2 * mppi.horizon if mppi.score_after_rollout else 0)
     est_bytes = parallel * mppi.latent_samples * (mppi.num_samples + mppi.policy_samples + 2) \
-        * (bundle.cfg.model.deter + bundle.cfg.model.stoch_flat) * 4 * 8
+        * (bundle.cfg.model.deter + bundle.cfg.model.stoch_flat) * 4 * live
     if args.planner == "mppi" and est_bytes > 60e9:
         batch = (f"{len(terrains)} terrains x {len(levels)} levels x {episodes} episodes in one "
                  "rollout" if args.batch_cells else f"{episodes} episodes per rollout")

@@ -81,6 +81,11 @@ memory traffic of 0.5 M candidate states. Measures (all leave the plan the same 
   with float32 accumulation doubles the H100's tensor-core rate over TF32 and changes the
   numbers (``experiments/bench/planner_precision_check.py`` compares the plans). Not yet
   measured on a GPU (experiments/bench/NOTES.md).
+* **Scoring after the rollout** (``score_after_rollout``, off by default). The reward head
+  (about a quarter of a candidate step's FLOPs) and the constraint check leave the
+  sequential chain: they run once on the H stacked states (H times larger, better-filled
+  products, fewer kernels per sequential step), at the price of keeping the H states.
+  Returns equal the sequential ones up to float rounding. Not yet measured on a GPU.
 """
 
 from __future__ import annotations
@@ -134,18 +139,28 @@ class MatmulPrecision(enum.Enum):
     on CPU."""
     BF16 = "bf16"
     """bfloat16 inputs, float32 accumulation (``BF16_BF16_F32``): twice the tensor-core rate
-    of TF32 on an H100; CPUs compute it in float32."""
+    of TF32 on an H100; on CPU the backend default (float32)."""
     F32 = "f32"
     """True float32 (``F32_F32_F32``), the slowest; for checking the others."""
 
 
-_DOT_ALGORITHM = {MatmulPrecision.BF16: "BF16_BF16_F32", MatmulPrecision.F32: "F32_F32_F32"}
+def dot_algorithm(precision: MatmulPrecision, backend: str) -> str | None:
+    """The dot algorithm that ``precision`` means on ``backend`` (None: the backend default).
+
+    XLA:CPU has no bf16 dot algorithm for every product shape (and computes bf16 requests in
+    float32 where it has one), so BF16 is the default there."""
+    if precision is MatmulPrecision.F32:
+        return "F32_F32_F32"
+    if precision is MatmulPrecision.BF16 and backend != "cpu":
+        return "BF16_BF16_F32"
+    return None
 
 
 def matmul_scope(cfg: "MPPIConfig") -> contextlib.AbstractContextManager:
-    """Context that traces matrix products at ``cfg.matmul_precision`` (used by :func:`plan`;
-    wrap other planner pieces traced on their own, e.g. in benchmarks, the same way)."""
-    algorithm = _DOT_ALGORITHM.get(cfg.matmul_precision)
+    """Context that traces matrix products at ``cfg.matmul_precision`` on the default backend
+    (used by :func:`plan`; wrap other planner pieces traced on their own, e.g. in benchmarks,
+    the same way)."""
+    algorithm = dot_algorithm(cfg.matmul_precision, jax.default_backend())
     if algorithm is None:
         return contextlib.nullcontext()
     return jax.default_matmul_precision(algorithm)
@@ -205,6 +220,10 @@ class MPPIConfig:
     gain measured on the H100, 9x the compile time)."""
     unroll_iterations: bool = False
     """Fully unroll the scan over the N MPPI iterations (see "Latency")."""
+    score_after_rollout: bool = False
+    """Apply the reward head and the constraint check once to the stacked H states of a
+    rollout instead of inside its sequential chain (see "Latency"); same returns up to float
+    rounding, H times the rollout's state memory."""
     matmul_precision: Annotated[MatmulPrecision, tyro.conf.EnumChoicesFromValues] = (
         MatmulPrecision.DEFAULT)
     """Precision of every matrix product inside :func:`plan` (see "Latency")."""
@@ -361,6 +380,8 @@ def _rollout(params: Params, y0: ModelState, actions: jax.Array, step_keys: jax.
              model: PlannerModel, limits: ConstraintLimits,
              cfg: MPPIConfig) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Open-loop rollout of (H, na) actions: (return (), violation (), x (H+1, dx))."""
+    if cfg.score_after_rollout:
+        return _rollout_then_score(params, y0, actions, step_keys, model, limits, cfg)
 
     def body(carry, inp):
         y, disc, ret, viol = carry
@@ -377,6 +398,34 @@ def _rollout(params: Params, y0: ModelState, actions: jax.Array, step_keys: jax.
     ret = ret + disc_h * jnp.reshape(model.value(params, y_h), ())
     xs = jnp.concatenate([model.com_state(y0)[None], xs], axis=0)
     return ret, viol, xs
+
+
+def _rollout_then_score(params: Params, y0: ModelState, actions: jax.Array,
+                        step_keys: jax.Array, model: PlannerModel, limits: ConstraintLimits,
+                        cfg: MPPIConfig) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """:func:`_rollout` with only the model step in the sequential chain: the H states are
+    stacked, then rewards and violations are computed for all of them at once, and summed in
+    the same order (and with the same running discount) as the sequential version."""
+
+    def body(y, inp):
+        a, k = inp
+        y1 = model.step(params, y, a, k)
+        return y1, y1
+
+    y_h, ys = jax.lax.scan(body, y0, (actions, step_keys), unroll=cfg.unroll_horizon)
+    before = jax.tree.map(lambda a0, a: jnp.concatenate([a0[None], a[:-1]], axis=0), y0, ys)
+    r = jax.vmap(lambda y, a: jnp.reshape(model.reward(params, y, a), ()))(before, actions)
+    x1 = jax.vmap(model.com_state)(ys)
+    v = jax.vmap(constraint_violation, in_axes=(0, 0, None))(x1, actions, limits)
+
+    def accumulate(carry, rv):
+        disc, ret, viol = carry
+        return (disc * cfg.discount, ret + disc * rv[0], viol + rv[1]), None
+
+    init = (jnp.float32(1.0), jnp.float32(0.0), jnp.float32(0.0))
+    (disc_h, ret, viol), _ = jax.lax.scan(accumulate, init, (r, v))
+    ret = ret + disc_h * jnp.reshape(model.value(params, y_h), ())
+    return ret, viol, jnp.concatenate([model.com_state(y0)[None], x1], axis=0)
 
 
 def evaluate(params: Params, y0: ModelState, actions: jax.Array, step_keys: jax.Array,
