@@ -119,3 +119,14 @@ def test_eval_config_validation():
     with pytest.raises(ValueError, match="episodes"):
         EvalConfig(episodes=0)
     assert EvalConfig(terrains=(TerrainType.GAP,)).terrains == (TerrainType.GAP,)
+
+
+def test_chunk_length_divides_the_rollout():
+    from viploco.evaluation.evaluate import chunk_length
+
+    assert chunk_length(1000) == 50 and chunk_length(750) == 50 and chunk_length(200) == 50
+    assert chunk_length(120) == 40 and chunk_length(30) == 10
+    assert chunk_length(50) == 25        # more than one chunk when a divisor allows it
+    assert chunk_length(37) == 37        # no divisor: one chunk (no progress in between)
+    for n in (1000, 120, 30, 37, 7):
+        assert n % chunk_length(n) == 0

@@ -57,6 +57,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
+from tqdm import tqdm
 
 from viploco.env.config import EnvConfig
 from viploco.env.core import LocomotionEnv
@@ -391,12 +392,14 @@ def _slot(raw: dict[str, Any], r: int) -> dict[str, Any]:
 
 
 class _Rollout:
-    """What both runners share: one jitted ``lax.scan`` of ``max_steps`` policy steps of a batch
-    of ``batch`` envs from given first states, the tally of their first episodes, and (with
-    ``record``) qpos / done / predicted CoM of the envs ``record_index`` only.
+    """What both runners share: ``max_steps`` policy steps of a batch of ``batch`` envs from
+    given first states, as jitted ``lax.scan`` chunks of ``chunk`` steps (:func:`chunk_length`:
+    one compilation, and a progress bar between chunks when stderr is a terminal; no host
+    callbacks, so the compilation cache keeps the programs), the tally of their first
+    episodes, and (with ``record``) qpos / done / predicted CoM of the envs ``record_index``.
 
     Runners of equal class, env object, controller, sizes and record flag are equal (hash and
-    ``==``) and so share one compilation of the jitted rollout (e.g. a second
+    ``==``) and so share one compilation of the jitted programs (e.g. a second
     :func:`evaluate` on the same env)."""
 
     def __init__(self, env: LocomotionEnv, controller: Controller, batch: int,
@@ -409,6 +412,7 @@ class _Rollout:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
         self.record = record
         self.record_index = record_index
+        self.chunk = chunk_length(self.max_steps)
         self.hooks = _tile_hooks(env)
         self.prediction_stride = (controller.prediction_stride
                                   if controller.prediction_stride is not None
@@ -427,8 +431,8 @@ class _Rollout:
         return (isinstance(other, _Rollout) and other.env is self.env
                 and other._identity() == self._identity())
 
-    def _rollout(self, *args: Any) -> tuple[EpisodeTally, dict[str, Any] | None]:
-        """The traced body of :func:`_run`: first states from ``args``, then :meth:`_scan`."""
+    def _first(self, *args: Any) -> tuple[EnvState, jax.Array, jax.Array]:
+        """The traced first states (B envs) and the controller's init and loop keys."""
         raise NotImplementedError
 
     def _act(self, ctrl: Any, state: EnvState, key: jax.Array
@@ -444,14 +448,24 @@ class _Rollout:
                              f"shape {tuple(pred.shape)}; expected (B={self.batch}, H+1, dx)")
         return actions, ctrl, info
 
-    def _scan(self, s0: EnvState, k_ctrl: jax.Array, k_loop: jax.Array
-              ) -> tuple[EpisodeTally, dict[str, Any] | None]:
-        """Roll ``s0`` (B envs) out; returns the (B,) tally and, with ``record``, the traces of
-        the envs ``record_index`` (R of them): qpos (T, R, nq), done (T, R), optionally
-        predicted_com (T, R, H + 1, dx), qpos0 (R, nq) and their tiles (leaves (R, ...))."""
-        env = self.env
+    def _start(self, s0: EnvState, k_ctrl: jax.Array, k_loop: jax.Array
+               ) -> tuple[tuple[Any, ...], dict[str, Any] | None]:
+        """The rollout's carry (state, controller state, tally, key) at step 0, and (with
+        ``record``) the recorded first state of the envs ``record_index``."""
         c0 = self.controller.init(k_ctrl, s0)
         tally0 = init_tally(step_record(s0), s0.info.terrain.goal_x)
+        head = None
+        if self.record:
+            idx = jnp.asarray(self.record_index, jnp.int32)
+            head = {"qpos0": s0.data.qpos[idx],
+                    "terrain": jax.tree.map(lambda x: x[idx], s0.info.terrain)}
+        return (s0, c0, tally0, k_loop), head
+
+    def _chunk(self, carry: tuple[Any, ...], t0: jax.Array
+               ) -> tuple[tuple[Any, ...], dict[str, jax.Array] | None]:
+        """``self.chunk`` policy steps from step ``t0``: the new carry and, with ``record``,
+        qpos / done / predicted CoM of the envs ``record_index`` (leaves (chunk, R, ...))."""
+        env = self.env
         decimation = env.cfg.model_decimation
         idx = jnp.asarray(self.record_index, jnp.int32)
         record = self.record
@@ -470,13 +484,30 @@ class _Rollout:
                     out[PREDICTED_COM] = info[PREDICTED_COM][idx]
             return (state, ctrl, tally, k), out
 
-        (_, _, tally, _), outs = jax.lax.scan(body, (s0, c0, tally0, k_loop),
-                                              jnp.arange(self.max_steps))
+        return jax.lax.scan(body, carry, t0 + jnp.arange(self.chunk))
+
+    def _run_all(self, *args: Any) -> tuple[EpisodeTally, dict[str, Any] | None]:
+        """Roll the first states of ``args`` out for ``max_steps`` policy steps, ``chunk`` at a
+        time (one compilation of the chunk; a progress bar on a terminal between chunks).
+        Returns the host (B,) tally and, with ``record``, the traces of the envs
+        ``record_index`` (R of them): qpos (T, R, nq), done (T, R), optionally predicted_com
+        (T, R, H + 1, dx), qpos0 (R, nq) and their tiles (leaves (R, ...))."""
+        carry, head = _run_start(self, *args)
+        outs = []
+        bar = tqdm(total=self.max_steps, unit="step", desc=f"eval {self.controller.name}",
+                   disable=None, leave=False)
+        with bar:
+            for t0 in range(0, self.max_steps, self.chunk):
+                carry, out = _run_chunk(self, carry, jnp.asarray(t0, jnp.int32))
+                if out is not None:
+                    outs.append(jax.tree.map(np.asarray, out))
+                jax.block_until_ready(carry[2])
+                bar.update(self.chunk)
+        tally = jax.tree.map(np.asarray, carry[2])
         trace = None
-        if record:
-            trace = dict(outs)
-            trace["qpos0"] = s0.data.qpos[idx]
-            trace["terrain"] = jax.tree.map(lambda x: x[idx], s0.info.terrain)
+        if self.record:
+            trace = {k: np.concatenate([o[k] for o in outs], axis=0) for k in outs[0]}
+            trace.update(jax.tree.map(np.asarray, head))
         return tally, trace
 
     def _result(self, tally: EpisodeTally, raw: dict[str, Any] | None) -> CellResult:
@@ -502,9 +533,24 @@ class _Rollout:
                             terminated=bool(tally.terminated[0]))
 
 
+def chunk_length(max_steps: int) -> int:
+    """Policy steps per compiled chunk of an evaluation rollout: a divisor of ``max_steps``
+    (one compilation serves every chunk) near 50, or the whole rollout if none is."""
+    for c in (50, 40, 25, 20, 10):
+        if max_steps % c == 0 and max_steps > c:
+            return c
+    return max_steps
+
+
 @functools.partial(jax.jit, static_argnums=0)
-def _run(runner: _Rollout, *args: Any) -> tuple[EpisodeTally, dict[str, Any] | None]:
-    return runner._rollout(*args)
+def _run_start(runner: _Rollout, *args: Any) -> tuple[tuple[Any, ...], dict[str, Any] | None]:
+    return runner._start(*runner._first(*args))
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _run_chunk(runner: _Rollout, carry: tuple[Any, ...], t0: jax.Array
+               ) -> tuple[tuple[Any, ...], dict[str, Any] | None]:
+    return runner._chunk(carry, t0)
 
 
 class CellRunner(_Rollout):
@@ -536,14 +582,14 @@ class CellRunner(_Rollout):
         terrains = cell_tiles(int(fixed), level, keys.tile, self.hooks.cfg.tiles)
         return jax.vmap(env.reset_with_terrain)(keys.env, terrains)
 
-    def _rollout(self, key: jax.Array, level: jax.Array | None
-                 ) -> tuple[EpisodeTally, dict[str, Any] | None]:
+    def _first(self, key: jax.Array, level: jax.Array | None
+               ) -> tuple[EnvState, jax.Array, jax.Array]:
         keys = split_cell_key(key, self.episodes)
-        return self._scan(self._reset(keys, level), keys.ctrl, keys.loop)
+        return self._reset(keys, level), keys.ctrl, keys.loop
 
     def __call__(self, key: jax.Array, level: int | None = None) -> CellResult:
         lv = None if level is None else jnp.asarray(level, jnp.int32)
-        tally, raw = jax.tree.map(np.asarray, _run(self, key, lv))
+        tally, raw = self._run_all(key, lv)
         return self._result(tally, None if raw is None else _slot(raw, 0))
 
 
@@ -591,8 +637,8 @@ class GridRunner(_Rollout):
             return jax.vmap(lambda lv, k: cell_tiles(int(fixed), lv, k, tiles))(levels, keys.tile)
         return jax.vmap(lambda t, lv, k: cell_tiles(t, lv, k, tiles))(types, levels, keys.tile)
 
-    def _rollout(self, keys: jax.Array, types: jax.Array, levels: jax.Array
-                 ) -> tuple[EpisodeTally, dict[str, Any] | None]:
+    def _first(self, keys: jax.Array, types: jax.Array, levels: jax.Array
+               ) -> tuple[EnvState, jax.Array, jax.Array]:
         ck = self._keys(keys)
 
         def flat(x: jax.Array) -> jax.Array:  # (C, E, ...) -> (B, ...), env b = c * E + e
@@ -600,7 +646,7 @@ class GridRunner(_Rollout):
 
         terrains = jax.tree.map(flat, self._tiles(ck, types, levels))
         s0 = jax.vmap(self.env.reset_with_terrain)(flat(ck.env), terrains)
-        return self._scan(s0, ck.ctrl[0], ck.loop[0])
+        return s0, ck.ctrl[0], ck.loop[0]
 
     def _args(self, cells: Sequence[Cell], seed: int) -> tuple[jax.Array, jax.Array, jax.Array]:
         if len(cells) != self.cells:
@@ -624,7 +670,7 @@ class GridRunner(_Rollout):
 
     def __call__(self, cells: Sequence[Cell], seed: int) -> list[CellResult]:
         """One result per cell, in the order of ``cells``."""
-        tally, raw = jax.tree.map(np.asarray, _run(self, *self._args(cells, seed)))
+        tally, raw = self._run_all(*self._args(cells, seed))
         per_cell = jax.tree.map(lambda x: x.reshape((self.cells, self.episodes)), tally)
         return [self._result(jax.tree.map(lambda x, c=c: x[c], per_cell),
                              None if raw is None else _slot(raw, c))
