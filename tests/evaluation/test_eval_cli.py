@@ -26,6 +26,10 @@ def test_eval_smoke_with_planner(smoke_run, tmp_path):
     # Evaluation physics: every body collides in the solver (--full-contacts default).
     physics = data["metadata"]["physics"]
     assert physics["collide_penalty_bodies"] and physics["collide_termination_bodies"]
+    # Provenance: time, devices, versions, the CLI arguments.
+    meta = data["metadata"]
+    assert meta["command"] == "viploco-eval" and meta["args"]["planner"] == "mppi"
+    assert meta["created_utc"] and meta["devices"] and meta["jax_version"]
 
 
 def test_eval_errors(smoke_run, tmp_path, capsys):

@@ -123,7 +123,7 @@ def resolve_terrains(name: str | None, smoke: bool) -> tuple[Any, ...]:
 
 
 def run(args: EvalArgs) -> Path:
-    from viploco.evaluation.evaluate import EvalConfig, evaluate, write_results
+    from viploco.evaluation.evaluate import EvalConfig, evaluate, run_metadata, write_results
     from viploco.evaluation.plots import plot_com_prediction, plot_success_return
     from viploco.evaluation.policies import make_controller
     from viploco.robots.spec import load_spec
@@ -181,10 +181,11 @@ def run(args: EvalArgs) -> Path:
         label = f"mppi-{args.plan_application.value}"
     rows = evaluate(args.robot, method, label, factory, cfg, trace_dir=out / "traces",
                     on_row=on_row)
-    meta = {"checkpoint": str(ckpt), "preset": args.preset, "mppi": dataclasses.asdict(mppi),
-            "episode_s": episode_s, "batch_cells": args.batch_cells,
-            "plan_application": args.plan_application.value,
-            "physics": dataclasses.asdict(env_cfg.physics)}
+    meta = run_metadata(  # time, versions, devices, the resolved eval config, the CLI args
+        cfg, command="viploco-eval", args=args, checkpoint=str(ckpt), preset=args.preset,
+        mppi=dataclasses.asdict(mppi), episode_s=episode_s, batch_cells=args.batch_cells,
+        plan_application=args.plan_application.value,
+        physics=dataclasses.asdict(env_cfg.physics))
     write_results(rows, out, meta)
     plot_success_return([out / "results.json"], out / "success_return.png",
                         title=f"{args.robot}: {method}, planner {label}")
