@@ -169,3 +169,23 @@ def test_robot_using_reserved_collision_bits_is_refused(tmp_path):
     build_mj_model(bad, PhysicsConfig(), terrain_slots=6)  # the shared window does not care
     with pytest.raises(RobotSpecError, match="collision bits"):
         build_mj_model(bad, PhysicsConfig(), slots_per_foot=3)
+
+
+def test_slots_per_foot_from_the_robot_spec_unless_the_config_says():
+    """Cassie's spec asks for 4 per foot (its capsule toes cover more cells of a discrete
+    tile); an explicit TileTerrainConfig value wins over the spec; Go1 has no entry: 3."""
+    from viploco.env.tile_terrain import DEFAULT_SLOTS_PER_FOOT
+
+    assert list(build_env("cassie", "stairs_up").index.terrain_slot_foot) == [0] * 4 + [1] * 4
+    own = build_env("cassie", "stairs_up", tile=TileTerrainConfig(slots_per_foot=2))
+    assert list(own.index.terrain_slot_foot) == [0, 0, 1, 1]
+    go1 = build_env("go1", "stairs_up")
+    assert (go1.index.terrain_slot_foot == 0).sum() == DEFAULT_SLOTS_PER_FOOT == 3
+
+
+def test_bad_slots_per_foot_in_spec_names_the_field():
+    from viploco.env.factory import robot_tile_config
+
+    bad = dataclasses.replace(load_spec("go1"), terrain={"slots_per_foot": -1})
+    with pytest.raises(RobotSpecError, match="slots_per_foot"):
+        robot_tile_config(bad)

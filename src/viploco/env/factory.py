@@ -30,10 +30,16 @@ def parse_terrain(name: str) -> TerrainType | None:
 
 
 def robot_tile_config(spec: RobotSpec, base: TileTerrainConfig | None = None) -> TileTerrainConfig:
-    """The robot's tile geometry and curriculum mix, from the spec's optional [terrain] table."""
+    """The robot's tile geometry, curriculum mix and per-foot slot count (unless ``base`` sets
+    one), from the spec's optional [terrain] table."""
     base = base if base is not None else TileTerrainConfig()
     table: dict[str, Any] = dict(spec.terrain)
     props = table.pop("proportions", None)
+    per_foot = table.pop("slots_per_foot", None)
+    if per_foot is not None and (not isinstance(per_foot, int) or isinstance(per_foot, bool)
+                                 or per_foot < 0):
+        raise RobotSpecError(f"robot {spec.name!r}: [terrain] slots_per_foot must be an integer "
+                             f">= 0, got {per_foot!r}")
     fields = {f.name for f in dataclasses.fields(TerrainConfig)}
     unknown = sorted(set(table) - fields)
     if unknown:
@@ -50,6 +56,8 @@ def robot_tile_config(spec: RobotSpec, base: TileTerrainConfig | None = None) ->
                                  f"[terrain.proportions]; types: {', '.join(sorted(names))}")
         curriculum = dataclasses.replace(
             curriculum, proportions=tuple(float(props.get(t.name, 0.0)) for t in TerrainType))
+    if base.slots_per_foot is None and per_foot is not None:  # an explicit config value wins
+        base = dataclasses.replace(base, slots_per_foot=per_foot)
     return dataclasses.replace(base, tiles=tiles, curriculum=curriculum)
 
 

@@ -34,6 +34,14 @@ from viploco.terrain.tiles import Terrain, TerrainConfig, generate, spawn_pose
 from viploco.terrain.types import NUM_LEVELS, TerrainType
 
 
+DEFAULT_SLOTS_PER_FOOT = 3
+"""Per-foot slots when neither the config nor the robot's spec says. 3: no Go1 foot touched a
+box outside its slots in the coverage rollout of the built-in policy (every tile type, levels
+0/5/9; 2 missed 0.8 % of foot contacts on discrete tiles, a foot on the corner of three
+cells); on random foot placements 3 misses 0.2 % (Go1) to 0.8 % (TronA1-W's 0.127 m wheels)
+on discrete tiles and nothing elsewhere, 4 misses nothing (experiments/results/cpu_foot_slots/)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class TileTerrainConfig:
     """How envs get their tiles and what the sensors see."""
@@ -48,14 +56,12 @@ class TileTerrainConfig:
     """Promote/demote levels at every reset; off for evaluation at a fixed level."""
     physics_slots: int = 6
     """Terrain boxes the physics sees at once (shared streaming window, nearest the base)."""
-    slots_per_foot: int = 3
+    slots_per_foot: int | None = None
     """With feet-only solver contacts (``PhysicsConfig.collide_*_bodies`` False): boxes
     streamed for each foot, nearest that foot, colliding with it alone; replaces the shared
-    window (0 = always the shared window). Bodies colliding in the solver (evaluation's full
-    contacts) always use the shared window. 3: no foot touched a box outside its slots in
-    the coverage check (built-in Go1 policy, every tile type, levels 0/5/9); 2 is faster
-    but missed 0.8 % of foot contacts on the discrete tile (a foot on the corner of three
-    cells) and 0.03 % on climb (experiments/results/cpu_foot_slots/)."""
+    window (0 = always the shared window). None: the robot's choice (``slots_per_foot`` in
+    its spec.toml ``[terrain]``), else :data:`DEFAULT_SLOTS_PER_FOOT`. Bodies colliding in
+    the solver (evaluation's full contacts) always use the shared window."""
     edge_margin: float = 0.05
     """Horizontal distance to a box's top edge within which a foot is 'on an edge' [m]."""
     depth: DepthConfig = DepthConfig()
@@ -64,8 +70,9 @@ class TileTerrainConfig:
     def __post_init__(self) -> None:
         if self.physics_slots < 1:
             raise ValueError("TileTerrainConfig.physics_slots must be >= 1")
-        if self.slots_per_foot < 0:
-            raise ValueError("TileTerrainConfig.slots_per_foot must be >= 0 (0 = shared window)")
+        if self.slots_per_foot is not None and self.slots_per_foot < 0:
+            raise ValueError("TileTerrainConfig.slots_per_foot must be >= 0 (0 = shared window) "
+                             "or None (the robot's choice)")
         if not 0 <= self.initial_level < NUM_LEVELS:
             raise ValueError(f"TileTerrainConfig.initial_level must be in 0..{NUM_LEVELS - 1}")
 
@@ -98,7 +105,8 @@ class TileTerrainHooks:
         self.cfg = cfg
         self.depth_cfg = dataclasses.replace(cfg.depth, far=far)
         self.physics_slots = cfg.physics_slots
-        self.slots_per_foot = cfg.slots_per_foot
+        self.slots_per_foot = (cfg.slots_per_foot if cfg.slots_per_foot is not None
+                               else DEFAULT_SLOTS_PER_FOOT)
         self.depth_shape = (self.depth_cfg.height, self.depth_cfg.width)
         probs = jnp.asarray(cfg.curriculum.proportions)
         self._logits = jnp.log(jnp.maximum(probs, 1e-12))

@@ -117,8 +117,9 @@ class RobotSpec:
     """Fact-sheet total mass [kg]; the MJCF must match within 5 %."""
     terrain: dict[str, Any] = dataclasses.field(default_factory=dict)
     """Optional ``[terrain]`` table: overrides of :class:`viploco.terrain.tiles.TerrainConfig`
-    fields for this robot's size, and ``proportions`` (a table TYPE = fraction) for the
-    curriculum mix. Validated when the env is built."""
+    fields for this robot's size, ``proportions`` (a table TYPE = fraction) for the
+    curriculum mix, and ``slots_per_foot`` (per-foot terrain slots under feet-only contacts,
+    :class:`viploco.env.tile_terrain.TileTerrainConfig`). Validated when the env is built."""
 
     @property
     def num_joints(self) -> int:
