@@ -423,7 +423,8 @@ def _rollout_then_score(params: Params, y0: ModelState, actions: jax.Array,
         return (disc * cfg.discount, ret + disc * rv[0], viol + rv[1]), None
 
     init = (jnp.float32(1.0), jnp.float32(0.0), jnp.float32(0.0))
-    (disc_h, ret, viol), _ = jax.lax.scan(accumulate, init, (r, v))
+    # H scalar steps, unrolled: straight-line code that XLA fuses, not a loop in the chain.
+    (disc_h, ret, viol), _ = jax.lax.scan(accumulate, init, (r, v), unroll=True)
     ret = ret + disc_h * jnp.reshape(model.value(params, y_h), ())
     return ret, viol, jnp.concatenate([model.com_state(y0)[None], x1], axis=0)
 
