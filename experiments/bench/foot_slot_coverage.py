@@ -29,20 +29,13 @@ from viploco.cli.eval import default_checkpoint
 from viploco.env.factory import build_env
 from viploco.env.tile_terrain import TileTerrainConfig, nearest_boxes, nearest_boxes_3d
 from viploco.evaluation.policies import make_controller
+from viploco.terrain import queries
 from viploco.terrain.tiles import generate
 from viploco.terrain.types import TerrainType
 from viploco.training.export import load_policy
 
 LEVELS = (0, 5, 9)
 EPISODES = 4
-
-
-def box_distance(terrain, points):
-    """(n, nbox) distance from each point to each active box volume (inf for inactive) [m]."""
-    local = jnp.einsum("kji,nkj->nki", terrain.box_rot,
-                       points[:, None, :] - terrain.box_center[None])
-    gap = jnp.maximum(jnp.abs(local) - terrain.box_half[None], 0.0)
-    return jnp.where(terrain.box_active[None], jnp.sqrt(jnp.sum(gap * gap, -1)), jnp.inf)
 
 
 def main() -> None:
@@ -87,7 +80,7 @@ def main() -> None:
             refresh = ((t + 1) % env.cfg.model_decimation) == 0
             nxt = jax.vmap(env.step, in_axes=(0, 0, None))(state, actions, refresh)
             feet1 = nxt.data.geom_xpos[:, foot]
-            touch = jax.vmap(box_distance)(ter, feet1) <= radius + a.eps  # (B, nf, nbox)
+            touch = jax.vmap(queries.box_distance)(ter, feet1) <= radius + a.eps  # (B, nf, nbox)
             nb = touch.shape[-1]
             in_sel = jnp.any(sel[..., None] == jnp.arange(nb), axis=-2)  # (B, nf, nbox)
             in_win = jnp.any(win[:, :, None] == jnp.arange(nb), axis=1)[:, None, :]

@@ -29,12 +29,6 @@ from viploco.terrain.tiles import generate
 from viploco.terrain.types import TerrainType
 
 
-def _box_dist(terrain, pts):
-    local = jnp.einsum("kji,nkj->nki", terrain.box_rot, pts[:, None, :] - terrain.box_center[None])
-    gap = jnp.maximum(jnp.abs(local) - terrain.box_half[None], 0.0)
-    return jnp.where(terrain.box_active[None], jnp.sqrt(jnp.sum(gap * gap, -1)), jnp.inf)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--per-foot", type=int, default=3)
@@ -66,7 +60,7 @@ def main() -> None:
                 center = jnp.concatenate([xy, z[:, None]], -1)
                 s = jnp.linspace(-half, half, 9) if half else jnp.zeros(1)
                 pts = center[:, None, :] + s[None, :, None] * axis[:, None, :]  # (n, m, 3)
-                d = jax.vmap(lambda p: _box_dist(ter, p).min(0))(pts)  # (n, nbox)
+                d = jax.vmap(lambda p: queries.box_distance(ter, p).min(0))(pts)  # (n, nbox)
                 touched = d <= radius + 0.002
                 sel = nearest_boxes_3d(ter, center, a.per_foot)  # (n, P)
                 in_sel = jnp.any(sel[..., None] == jnp.arange(d.shape[-1]), axis=1)

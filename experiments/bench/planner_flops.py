@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 
 from viploco import model as im
-from viploco.env.factory import build_env
+from viploco.bench.planner_bench import fresh_model
 from viploco.planning.constraints import constraint_violation
 from viploco.planning.model_adapter import internal_model_planner, robot_limits
 from viploco.planning.mppi import MPPIConfig
@@ -41,12 +41,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=521, help="candidates scored at once")
     a = ap.parse_args()
     cfg = MPPIConfig()
-    env = build_env(a.robot, "mixed")
-    shapes = env.observation_shapes()
-    nj = (shapes["com_state"][0] - 12) // 2
-    dims = im.ModelDims(proprio=shapes["proprio"][0], action=env.action_size, joints=nj,
-                        depth_hw=shapes["depth"])
-    params = im.init_params(jax.random.PRNGKey(0), im.InternalModelConfig(), dims)
+    env, _, params = fresh_model(a.robot, im.InternalModelConfig(), jax.random.PRNGKey(0))
     pm = internal_model_planner()
     limits = robot_limits(env.spec, env.index)
     B, na = a.batch, env.action_size

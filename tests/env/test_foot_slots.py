@@ -97,6 +97,16 @@ def test_nearest_boxes_3d_hand_placed():
     assert idx.tolist() == [[0, 2], [1, 0], [2, 0]]
 
 
+def test_box_distance_hand_placed():
+    from viploco.terrain.queries import box_distance
+
+    t = _three_boxes()
+    d = np.asarray(box_distance(t, jnp.array([[0.0, 0.0, 0.3], [0.1, 0.0, 0.0]])))
+    np.testing.assert_allclose(d[0, :3], [0.05, np.hypot(0.75, 0.05), 0.45], atol=1e-6)
+    np.testing.assert_allclose(d[1, :3], [0.0, 0.65, 0.75], atol=1e-6)  # inside box 0
+    assert np.all(np.isinf(d[:, 3:]))                                   # inactive boxes
+
+
 def test_apply_physics_writes_each_foots_nearest_boxes():
     env = build_env("go1", "stairs_up", tile=TileTerrainConfig(slots_per_foot=2))
     t = _three_boxes()

@@ -59,15 +59,21 @@ def _median_ms(fn, args, repeats: int) -> float:
     return _timed(fn, args, repeats)[1]
 
 
-def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelConfig,
-                       robots: int, repeats: int, seed: int = 0) -> dict[str, Any]:
+def fresh_model(robot: str, model_cfg: im.InternalModelConfig, key: jax.Array
+                ) -> tuple[Any, im.ModelDims, im.InternalModelParams]:
+    """(the robot's mixed-terrain env, its model dims, freshly initialised model params)."""
     env = build_env(robot, "mixed")
     shapes = env.observation_shapes()
     nj = (shapes["com_state"][0] - 12) // 2
     dims = im.ModelDims(proprio=shapes["proprio"][0], action=env.action_size, joints=nj,
                         depth_hw=shapes["depth"])
+    return env, dims, im.init_params(key, model_cfg, dims)
+
+
+def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelConfig,
+                       robots: int, repeats: int, seed: int = 0) -> dict[str, Any]:
     key = jax.random.PRNGKey(seed)
-    params = im.init_params(key, model_cfg, dims)
+    env, dims, params = fresh_model(robot, model_cfg, key)
     limits = robot_limits(env.spec, env.index)
     pm = internal_model_planner()
     na = env.action_size

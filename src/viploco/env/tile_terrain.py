@@ -90,11 +90,7 @@ def nearest_boxes(terrain: Terrain, base_pos: jax.Array, k: int) -> jax.Array:
 def nearest_boxes_3d(terrain: Terrain, points: jax.Array, k: int) -> jax.Array:
     """(n, k) indices of the active boxes nearest each of ``points (n, 3)`` (3-D distance from
     the point to the box volume), nearest first."""
-    local = jnp.einsum("kji,nkj->nki", terrain.box_rot,
-                       points[:, None, :] - terrain.box_center[None])
-    gap = jnp.maximum(jnp.abs(local) - terrain.box_half[None], 0.0)
-    dist = jnp.where(terrain.box_active[None], jnp.sum(gap * gap, axis=-1), jnp.inf)
-    _, idx = jax.lax.top_k(-dist, k)
+    _, idx = jax.lax.top_k(-queries.box_distance(terrain, points), k)
     return idx
 
 

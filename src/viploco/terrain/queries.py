@@ -80,6 +80,14 @@ def on_edge(terrain: Terrain, points: jax.Array, margin: float = 0.05,
     return jnp.any(flag, axis=-1)
 
 
+def box_distance(terrain: Terrain, points: jax.Array) -> jax.Array:
+    """Distance [m] from each of ``points (P, 3)`` to each box volume -> ``(P, NB)``; 0 inside
+    a box, inf for inactive boxes."""
+    o = to_box_frame(terrain.box_center, terrain.box_rot, points)
+    gap = jnp.maximum(jnp.abs(o) - terrain.box_half[None], 0.0)
+    return jnp.where(terrain.box_active[None], jnp.sqrt(jnp.sum(gap * gap, axis=-1)), jnp.inf)
+
+
 def inside_any_box(terrain: Terrain, points: jax.Array) -> jax.Array:
     """Whether points ``(..., 3)`` [m] lie inside (or on) an active box -> ``(...)`` bool.
 
