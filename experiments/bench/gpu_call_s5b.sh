@@ -4,7 +4,8 @@
 # LEVELS (default 0-4; call C: LEVELS=5-9), six terrains: 6 x 5 x 20 = 600 parallel robots,
 # ~1.1 s per planner call at TF32 and 200 calls per 20 s episode. Cell keys are
 # fold_in(seed, type, level), so the two halves together are the full protocol.
-# GO1_ROWS=1 first adds Go1 flat at 1024 and 16384 envs (issue 2's rows).
+# EPISODES (default 20) sets the episodes per cell. GO1_ROWS=1 first adds Go1 flat at 1024
+# and 16384 envs (issue 2's rows).
 # Needs .whl/ (carried). About 5-6 minutes. Fetch $OUT/eval_mppi_<LEVELS>.tgz (+ bench.tgz).
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
@@ -17,6 +18,6 @@ if [ "${GO1_ROWS:-0}" = 1 ]; then
   tar czf $OUT/bench.tgz -C $OUT bench && rm -rf $OUT/bench
 fi
 run ${EVAL_MPPI_S:-480} python3 -m viploco.cli.eval --robot go1 --preset paper --planner mppi \
-  --levels $L --out /tmp/ev_mppi_$L
+  --episodes ${EPISODES:-20} --levels $L --out /tmp/ev_mppi_$L
 tar czf $OUT/eval_mppi_$L.tgz --exclude="trace_*_L[1-9].npz" -C /tmp ev_mppi_$L; ls -la $OUT
 echo "=== $(date +%T) done"

@@ -17,6 +17,7 @@ from viploco.env.tile_terrain import TileTerrainConfig
 from viploco.model.config import InternalModelConfig
 from viploco.planning.mppi import MPPIConfig
 from viploco.robots.model import PhysicsConfig
+from viploco.training.config import config_to_dict
 
 
 def _counts(text: str) -> list[int]:
@@ -67,7 +68,7 @@ def run_env(args: EnvBench) -> list[dict]:
         print_table(rows[-1:], ["device", "robot", "envs", "terrain", "control_steps_per_s",
                                 "physics_control_steps_per_s", "ratio"])
     write_json(rows, args.out, {**run_metadata(), "command": "viploco-bench env",
-                                "args": dataclasses.asdict(args) | {"out": str(args.out)}})
+                                "args": config_to_dict(args)})
     return rows
 
 
@@ -97,7 +98,7 @@ def run_depth(args: DepthBench) -> list[dict]:
             rows.append(row)
             print_table(rows[-1:], ["device", "envs", "cull_boxes", "ms_per_batch", "mrays_per_s"])
     write_json(rows, args.out, {**run_metadata(), "command": "viploco-bench depth",
-                                "args": dataclasses.asdict(args) | {"out": str(args.out)}})
+                                "args": config_to_dict(args)})
     return rows
 
 
@@ -115,6 +116,11 @@ class PlannerBench:
     out: Path | None = None
 
 
+def planner_args_meta(args: PlannerBench) -> dict:
+    """The JSON-ready arguments recorded with a planner benchmark (enums by value)."""
+    return {"robot": args.robot, "robots": args.robots, "mppi": config_to_dict(args.mppi)}
+
+
 def run_planner(args: PlannerBench) -> list[dict]:
     from viploco.bench.planner_bench import bench_planner_real
 
@@ -125,8 +131,7 @@ def run_planner(args: PlannerBench) -> list[dict]:
                                 "encode_ms", "gru_ms", "imagination_ms", "sampling_eval_ms",
                                 "elite_update_ms"])
     write_json(rows, args.out, {**run_metadata(), "command": "viploco-bench planner",
-                                "args": {"robot": args.robot, "robots": args.robots,
-                                         "mppi": dataclasses.asdict(args.mppi)}})
+                                "args": planner_args_meta(args)})
     return rows
 
 
