@@ -6,8 +6,10 @@
 #   2. planner, 1 robot, paper settings: default (TF32) vs bf16 matmuls vs bf16 + scoring
 #      after the rollout; 1024 robots bf16; the plans' agreement (planner_precision_check.py);
 #   3. bipeds on flat ground, 4096 envs (full env and bare physics);
-#   4. the paper protocol without the planner, 20 episodes per cell (the MPPI half runs in
-#      gpu_call_s5b.sh, split by levels: a cell's result does not depend on the other cells).
+#   4. the paper protocol without the planner, 20 episodes per cell.
+# Ran once, 2026-12-16 on an H200, with the gpu_setup.sh of commit 0255b5b (before the
+# results archive); results and what timed out: experiments/results/gpu_h200_2026-12-16_s5/.
+# The next session's calls are gpu_call_s6{a,b,c,d}.sh.
 # Needs .whl/ (carried). About 8 minutes. Fetch $OUT/bench.tgz and $OUT/eval_none.tgz.
 set -u
 source experiments/bench/gpu_setup.sh || exit 1

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Next GPU session, call A (prepared 2026-12-16): the paper protocol WITH the planner, first
+# half, and the planner's default-precision latency row.
+#   - built-in Go1 policy, paper MPPI settings (M 500), 20 episodes per cell, full-contact
+#     physics, six terrains x levels 0-4: 600 parallel robots. Expected ~1.1 s per planner
+#     call at TF32 (1024 robots took 1.86 s on the H100) x 200 calls per 20 s episode, plus
+#     compilation: ~5-6 min. Cell keys are fold_in(seed, type, level), so call B's levels 5-9
+#     complete the protocol exactly.
+#   - planner, 1 robot, default precision (the same-card baseline that call s5a lacked).
+# Run as: timeout 580 bash experiments/bench/gpu_call_s6a.sh 2>&1 | tee $OUT/log.txt
+# (carry .whl). Fetch $OUT/results.tar and $OUT/log.txt.
+# Budget: a fresh machine took ~6 min to start and receive the tree on 2026-12-16.
+set -u
+source experiments/bench/gpu_setup.sh || exit 1
+E="python3 -m viploco.cli.eval --robot go1 --preset paper --episodes 20"
+run 430 $E --planner mppi --levels 0-4 --out /tmp/ev_mppi_L0-4; keep_eval /tmp/ev_mppi_L0-4
+run 110 $B planner --robot go1 --robots 1 --repeats 5 --out $OUT/bench/planner_1_default.json
+tar tf $OUT/results.tar; echo "=== $(date +%T) done"
