@@ -97,7 +97,8 @@ def test_canonical_names():
     assert view_cli.canonical_terrain("slopes") == "slope"
     assert view_cli.canonical_terrain("all") == "mixed"
     assert view_cli.canonical_terrain("crawl") == "crawl"
-    assert "flat" in view_cli.VIEW_TERRAINS and len(set(view_cli.VIEW_TERRAINS)) == len(
+    assert view_cli.canonical_terrain("flat") == "rough_flat"  # nothing to show on bare floor
+    assert "rough_flat" in view_cli.VIEW_TERRAINS and len(set(view_cli.VIEW_TERRAINS)) == len(
         view_cli.VIEW_TERRAINS)
 
 

@@ -12,6 +12,7 @@ from viploco.env.core import LocomotionEnv
 from viploco.env.observations import privileged_size, proprio_size
 from viploco.env.randomization import sample_domain
 from viploco.robots.spec import RobotSpecError, known_robots, load_spec
+from viploco.terrain.types import TerrainType
 
 ROBOTS = ("go1", "cassie", "trona1w")
 STAND_STEPS = 500  # 10 s at 50 Hz
@@ -113,3 +114,17 @@ def test_bad_env_config_is_rejected():
         EnvConfig(history_length=0)
     with pytest.raises(ValueError, match="decimation"):
         dataclasses.replace(EnvConfig().physics, decimation=0)
+
+
+def test_terrain_names_parse_and_flat_means_the_floor():
+    from viploco.env.factory import TERRAIN_CHOICES, parse_terrain, terrain_name
+
+    assert len(set(TERRAIN_CHOICES)) == len(TERRAIN_CHOICES)  # each name means one thing
+    for t in TerrainType:
+        assert parse_terrain(terrain_name(t)) == t
+    assert parse_terrain("rough_flat") == TerrainType.FLAT
+    assert parse_terrain("Mixed") is None and parse_terrain("all") is None
+    with pytest.raises(ValueError, match="rough_flat"):  # the floor is not a tile type
+        parse_terrain("flat")
+    with pytest.raises(ValueError, match="unknown terrain 'lava'"):
+        parse_terrain("lava")

@@ -95,6 +95,15 @@ def test_unknown_robot_lists_known(tmp_path, capsys):
     assert "go1" in err and "cassie" in err and "trona1w" in err
 
 
+def test_config_error_names_the_fix_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "bare_floor"
+    with pytest.raises(SystemExit) as e:  # the internal model needs the tiles' depth camera
+        _train("--terrain", "flat", "--out", out)
+    assert e.value.code == 2
+    assert "rough_flat" in capsys.readouterr().err
+    assert not out.exists()  # so the corrected command can reuse --out
+
+
 def test_nan_stops_run_and_keeps_last_checkpoint(tmp_path, monkeypatch, capsys):
     import viploco.training.trainer as trainer_mod
 

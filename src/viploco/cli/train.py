@@ -82,12 +82,12 @@ def run(args: TrainArgs) -> Path:
     if cfg.robot not in known_robots():
         raise RobotSpecError(f"unknown robot {cfg.robot!r}; known robots: "
                              f"{', '.join(known_robots())}")
+    trainer = Trainer(cfg)  # validates the config before anything is written
     run_dir = args.resume if args.resume is not None else args.out
     config = {"experiment": config_to_dict(cfg), "preset": args.preset}
     run_dir = prepare_run_dir(run_dir, config, resume=args.resume is not None,
                               allowed_to_differ=tuple(f"experiment.{k}" for k in ALLOWED_TO_DIFFER)
                               + ("preset",))
-    trainer = Trainer(cfg)
     ts = trainer.init(jax.random.PRNGKey(cfg.train.seed))
     ckpt = Checkpointer(run_dir, max_to_keep=cfg.train.keep_checkpoints)
     start = 0

@@ -11,10 +11,10 @@ Examples::
     viploco-view --robot go1 --terrain gap --out view.npz          # raw arrays instead
     viploco-view --robot go1 --terrain slope,stairs_up,gap,climb,tilt,crawl --out terrains.png
 
-Terrain names: a tile type (flat, slope, stairs_up, stairs_down, gap, climb, tilt, crawl,
-discrete), 'mixed' (a type drawn from the robot's curriculum mix), or the aliases 'stairs'
-(stairs_up), 'slopes' (slope), 'gaps' (gap). 'flat' shows the FLAT tile type (rough-flat
-for quadrupeds); training's 'flat' choice, a bare floor without camera, has nothing to show.
+Terrain names: a tile type (rough_flat, slope, stairs_up, stairs_down, gap, climb, tilt,
+crawl, discrete), 'mixed' (a type drawn from the robot's curriculum mix), or the aliases
+'stairs' (stairs_up), 'slopes' (slope), 'gaps' (gap), 'flat' (rough_flat: training's 'flat',
+a bare floor without camera, has nothing to show).
 A comma-separated list draws a montage (PNG only).
 """
 
@@ -28,13 +28,14 @@ from typing import Any
 
 import tyro
 
-from viploco.env.factory import TERRAIN_CHOICES
-from viploco.terrain.types import NUM_LEVELS, TerrainType
+from viploco.env.factory import TERRAIN_CHOICES, parse_terrain
+from viploco.terrain.types import NUM_LEVELS
 
-TERRAIN_ALIASES: dict[str, str] = {"stairs": "stairs_up", "slopes": "slope", "gaps": "gap"}
+TERRAIN_ALIASES: dict[str, str] = {"stairs": "stairs_up", "slopes": "slope", "gaps": "gap",
+                                   "flat": "rough_flat"}
 """Extra terrain names accepted by viploco-view."""
-VIEW_TERRAINS: tuple[str, ...] = tuple(dict.fromkeys(TERRAIN_CHOICES))
-"""Terrain names accepted (TERRAIN_CHOICES without repeats), besides the aliases."""
+VIEW_TERRAINS: tuple[str, ...] = tuple(t for t in TERRAIN_CHOICES if t != "flat")
+"""Terrain names accepted, besides the aliases (tile types and 'mixed')."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,7 +68,8 @@ class UsageError(Exception):
 
 
 def canonical_terrain(name: str) -> str:
-    """A terrain name of viploco-view -> 'mixed' or a lowercase TerrainType name."""
+    """A terrain name of viploco-view -> 'mixed' or a tile type's name
+    (:func:`viploco.env.factory.terrain_name`)."""
     key = name.strip().lower()
     key = TERRAIN_ALIASES.get(key, key)
     if key == "all":
@@ -151,7 +153,7 @@ def spawn_views(args: ViewArgs, terrains: list[str]) -> list[Any]:
         if name == "mixed":
             tile = hooks.initial(k_tile)
         else:
-            tile = generate(int(TerrainType[name.upper()]), args.level, k_tile, hooks.cfg.tiles)
+            tile = generate(int(parse_terrain(name)), args.level, k_tile, hooks.cfg.tiles)
         state, arrays = reset(k_reset, tile)
         label = view_lib.terrain_label(int(state.info.terrain.terrain_type), args.level)
         if name == "mixed":

@@ -13,19 +13,31 @@ from viploco.robots.spec import RobotSpec, RobotSpecError, load_spec
 from viploco.terrain.tiles import TerrainConfig
 from viploco.terrain.types import TerrainType
 
-TERRAIN_CHOICES = ("flat", "mixed") + tuple(t.name.lower() for t in TerrainType)
+def terrain_name(t: TerrainType) -> str:
+    """The command-line name of tile type ``t``: its lower-case name, except ``FLAT``, which
+    is 'rough_flat' (the public code's column name), because 'flat' means the bare floor."""
+    return "rough_flat" if t == TerrainType.FLAT else t.name.lower()
+
+
+TERRAIN_CHOICES = ("flat", "mixed") + tuple(terrain_name(t) for t in TerrainType)
 """'flat': floor plane only, no camera. 'mixed': the curriculum's mix of all tile types.
-A type name (e.g. 'stairs_up'): every env on that tile type."""
+A type name (e.g. 'stairs_up', 'rough_flat' for the flat tile): every env on that tile
+type."""
 
 
 def parse_terrain(name: str) -> TerrainType | None:
-    """'mixed'/'all' -> None (the mix); a type name -> its TerrainType."""
+    """'mixed'/'all' -> None (the mix); a tile type's name (:func:`terrain_name`) -> its
+    TerrainType. 'flat' (the bare floor, no tiles) is not a tile type: it raises, naming
+    'rough_flat'."""
     key = name.strip().lower()
     if key in ("mixed", "all"):
         return None
     for t in TerrainType:
-        if t.name.lower() == key:
+        if terrain_name(t) == key:
             return t
+    if key == "flat":
+        raise ValueError("terrain 'flat' is the bare floor, not a tile type; for the flat "
+                         "tile (no obstacles, camera on) use 'rough_flat'")
     raise ValueError(f"unknown terrain {name!r}; choose one of {', '.join(TERRAIN_CHOICES)}")
 
 

@@ -77,7 +77,8 @@ class ExperimentConfig:
 
     robot: str = "go1"
     terrain: str = "mixed"
-    """'mixed' (curriculum mix), 'flat', or one tile type (viploco.env.factory.TERRAIN_CHOICES)."""
+    """'mixed' (curriculum mix), 'flat' (bare floor, no camera), or one tile type, e.g.
+    'rough_flat' or 'stairs_up' (viploco.env.factory.TERRAIN_CHOICES)."""
     env: EnvConfig = EnvConfig()
     tiles: TileTerrainConfig = TileTerrainConfig()
     model: InternalModelConfig = InternalModelConfig()

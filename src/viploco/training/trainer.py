@@ -136,7 +136,8 @@ class Trainer:
         if self.use_model and depth_hw == (0, 0):
             raise ValueError(
                 f"terrain {cfg.terrain!r} has no depth camera; the internal model needs one. "
-                "Train on tiles (--terrain mixed or a type) or use --train.feature none")
+                "Train on tiles (--terrain mixed, a type, or rough_flat for the flat tile) or use "
+                "--train.feature none")
         self.com_dim = shapes["com_state"][0]
         self.proprio_dim = shapes["proprio"][0]
         self.model_dims = im.ModelDims(proprio=self.proprio_dim, action=self.num_actions,
