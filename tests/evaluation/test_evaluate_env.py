@@ -104,6 +104,17 @@ def test_evaluate_rejects_mismatched_envs(setup):
         evaluate("go1", "m", "none", lambda e: controller, wrong_type, env_factory=lambda t: env)
 
 
+def test_flat_tile_type_is_evaluated_on_tiles_not_the_bare_floor():
+    # 'flat' names the bare floor; the FLAT tile type's env is build_env(..., 'rough_flat').
+    from viploco.evaluation.evaluate import _grid_terrain, trace_filename
+
+    cfg = dataclasses.replace(CFG, terrains=(TerrainType.FLAT,))
+    assert _grid_terrain(cfg) == "rough_flat"
+    env = build_env("go1", terrain=_grid_terrain(cfg), curriculum=False)
+    assert env.terrain.cfg.fixed_type == TerrainType.FLAT
+    assert trace_filename(TerrainType.FLAT, 3) == "trace_rough_flat_L3.npz"
+
+
 def test_runner_needs_a_tile_env():
     flat = build_env("go1", terrain="flat")
     with pytest.raises(ValueError, match="tile-terrain env"):

@@ -13,6 +13,7 @@ from viploco.robots.spec import RobotSpec, RobotSpecError, load_spec
 from viploco.terrain.tiles import TerrainConfig
 from viploco.terrain.types import TerrainType
 
+
 def terrain_name(t: TerrainType) -> str:
     """The command-line name of tile type ``t``: its lower-case name, except ``FLAT``, which
     is 'rough_flat' (the public code's column name), because 'flat' means the bare floor."""

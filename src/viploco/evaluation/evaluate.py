@@ -61,7 +61,7 @@ from tqdm import tqdm
 
 from viploco.env.config import EnvConfig
 from viploco.env.core import LocomotionEnv
-from viploco.env.factory import build_env
+from viploco.env.factory import build_env, terrain_name
 from viploco.env.state import EnvState
 from viploco.env.tile_terrain import TileTerrainHooks
 from viploco.evaluation.controller import PREDICTED_COM, Controller
@@ -712,14 +712,14 @@ def _check_env(env: LocomotionEnv, ttype: TerrainType, env_cfg: EnvConfig) -> No
     hooks = _tile_hooks(env)
     if hooks.cfg.fixed_type != ttype:
         raise ValueError(f"env for {ttype.name} has tile type {hooks.cfg.fixed_type!r}; build it "
-                         f"with build_env(robot, terrain={ttype.name.lower()!r})")
+                         f"with build_env(robot, terrain={terrain_name(ttype)!r})")
     _check_command(env, f"env for {ttype.name}", env_cfg)
 
 
 def _grid_terrain(cfg: EvalConfig) -> str:
     """``build_env`` terrain of the batched mode: the one type's name, else 'mixed'."""
     types = set(cfg.terrains)
-    return next(iter(types)).name.lower() if len(types) == 1 else "mixed"
+    return terrain_name(next(iter(types))) if len(types) == 1 else "mixed"
 
 
 def _check_grid_env(env: LocomotionEnv, cfg: EvalConfig) -> None:
@@ -733,7 +733,7 @@ def _check_grid_env(env: LocomotionEnv, cfg: EvalConfig) -> None:
 
 def trace_filename(terrain: TerrainType, level: int) -> str:
     """File name of a cell's trace under ``trace_dir``."""
-    return f"trace_{terrain.name.lower()}_L{int(level)}.npz"
+    return f"trace_{terrain_name(terrain)}_L{int(level)}.npz"
 
 
 def _cell_results_per_type(robot: str, controller_factory: ControllerFactory, cfg: EvalConfig,
@@ -745,7 +745,7 @@ def _cell_results_per_type(robot: str, controller_factory: ControllerFactory, cf
     env_cfg = cfg.env_config()
     for ttype in cfg.terrains:
         if env_factory is None:
-            env = build_env(robot, terrain=ttype.name.lower(), cfg=env_cfg,
+            env = build_env(robot, terrain=terrain_name(ttype), cfg=env_cfg,
                             level=int(cfg.levels[0]), curriculum=False)
         else:
             env = env_factory(ttype)
@@ -808,7 +808,7 @@ def evaluate(robot: str, method: str, planner: str, controller_factory: Controll
     rows: list[dict[str, Any]] = []
     for (ttype, level), res, max_steps in results:
         row: dict[str, Any] = {"robot": robot, "method": method, "planner": planner,
-                               "terrain": ttype.name.lower(), "level": level}
+                               "terrain": terrain_name(ttype), "level": level}
         row.update(res.metrics())
         row.update({"command_vx": float(cfg.command_vx), "seed": int(cfg.seed),
                     "max_steps": max_steps})

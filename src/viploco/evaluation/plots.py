@@ -16,6 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from viploco.env.factory import terrain_name  # noqa: E402
 from viploco.evaluation.controller import COM_HEIGHT_INDEX  # noqa: E402
 from viploco.evaluation.evaluate import EpisodeTrace, load_trace, read_results  # noqa: E402
 from viploco.terrain.types import TerrainType  # noqa: E402
@@ -50,7 +51,7 @@ def line_label(row: dict[str, Any], with_robot: bool = False) -> str:
 
 
 def _terrain_order(names: Sequence[str]) -> list[str]:
-    rank = {t.name.lower(): int(t) for t in TerrainType}
+    rank = {terrain_name(t): int(t) for t in TerrainType}
     return sorted(set(names), key=lambda n: (rank.get(n, len(rank)), n))
 
 
