@@ -14,7 +14,6 @@ joint offsets), of the predicted return of the final mean, and whether feasibili
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -28,6 +27,7 @@ from viploco.cli.eval import default_checkpoint
 from viploco.env.factory import build_env
 from viploco.planning.model_adapter import internal_model_planner, robot_limits
 from viploco.planning.mppi import MatmulPrecision, MPPIConfig, init_plan_state, plan
+from viploco.training.config import config_to_dict
 from viploco.training.export import load_policy
 
 
@@ -73,7 +73,7 @@ def main() -> None:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.write_text(json.dumps({"meta": {
             "command": f"python experiments/bench/planner_precision_check.py --robots {B}",
-            "mppi": {k: str(v) for k, v in dataclasses.asdict(MPPIConfig()).items()},
+            "mppi": config_to_dict(MPPIConfig()),
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, "rows": rows},
             indent=1))
 

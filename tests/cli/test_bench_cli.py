@@ -3,7 +3,7 @@
 import json
 from pathlib import Path
 
-from viploco.cli.bench import EnvBench, PlannerBench, planner_args_meta
+from viploco.cli.bench import EnvBench, PlannerBench
 from viploco.planning.mppi import MatmulPrecision, MPPIConfig
 from viploco.training.config import config_to_dict
 
@@ -12,7 +12,7 @@ def test_planner_meta_serialises_enum_options():
     # The H200 call of 2026-12-16 lost two rows to a TypeError on MatmulPrecision here.
     args = PlannerBench(mppi=MPPIConfig(matmul_precision=MatmulPrecision.BF16),
                         out=Path("x.json"))
-    meta = json.loads(json.dumps(planner_args_meta(args)))
+    meta = json.loads(json.dumps(config_to_dict(args)))
     assert meta["mppi"]["matmul_precision"] == MatmulPrecision.BF16.value
     assert meta["robots"] == args.robots
 

@@ -19,7 +19,6 @@ reported in the row) it grows with N · H.
 
 from __future__ import annotations
 
-import dataclasses
 import statistics
 import time
 from typing import Any
@@ -136,7 +135,3 @@ def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelC
         row["sampling_eval_ms"] = cfg.iterations * _median_ms(ev, (params,), repeats)
         row["elite_update_ms"] = cfg.iterations * _median_ms(elite, (rets, viol), repeats)
     return row
-
-
-def planner_config_fields(cfg: MPPIConfig) -> dict[str, Any]:
-    return dataclasses.asdict(cfg)

@@ -116,11 +116,6 @@ class PlannerBench:
     out: Path | None = None
 
 
-def planner_args_meta(args: PlannerBench) -> dict:
-    """The JSON-ready arguments recorded with a planner benchmark (enums by value)."""
-    return {"robot": args.robot, "robots": args.robots, "mppi": config_to_dict(args.mppi)}
-
-
 def run_planner(args: PlannerBench) -> list[dict]:
     from viploco.bench.planner_bench import bench_planner_real
 
@@ -131,7 +126,7 @@ def run_planner(args: PlannerBench) -> list[dict]:
                                 "encode_ms", "gru_ms", "imagination_ms", "sampling_eval_ms",
                                 "elite_update_ms"])
     write_json(rows, args.out, {**run_metadata(), "command": "viploco-bench planner",
-                                "args": planner_args_meta(args)})
+                                "args": config_to_dict(args)})
     return rows
 
 
