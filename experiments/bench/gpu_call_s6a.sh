@@ -6,13 +6,20 @@
 #     call at TF32 (1024 robots took 1.86 s on the H100) x 200 calls per 20 s episode, plus
 #     compilation: ~5-6 min. Cell keys are fold_in(seed, type, level), so call B's levels 5-9
 #     complete the protocol exactly.
-#   - planner, 1 robot, default precision (the same-card baseline that call s5a lacked).
+#   - planner, 1 robot, default precision (the same-card baseline that call s5a lacked),
+#     and planner_profile.py (HLO kernel census + device trace of 10 control steps).
+#   Cheap, certain steps first; the evaluation gets the rest of the call.
 # Run as: timeout 580 bash experiments/bench/gpu_call_s6a.sh 2>&1 | tee $OUT/log.txt
 # (carry .whl). Fetch $OUT/results.tar and $OUT/log.txt.
 # Budget: a fresh machine took ~6 min to start and receive the tree on 2026-12-16.
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
 E="python3 -m viploco.cli.eval --robot go1 --preset paper --episodes 20"
-run 430 $E --planner mppi --levels 0-4 --out /tmp/ev_mppi_L0-4; keep_eval /tmp/ev_mppi_L0-4
-run 110 $B planner --robot go1 --robots 1 --repeats 5 --out $OUT/bench/planner_1_default.json
+START=$SECONDS
+run 100 $B planner --robot go1 --robots 1 --repeats 5 --out $OUT/bench/planner_1_default.json
+run 70 python3 experiments/bench/planner_profile.py --robot go1 --calls 10 --out $OUT/bench/profile
+[ -d $OUT/bench/profile ] && tar rf $OUT/results.tar -C $OUT bench/profile && rm -rf $OUT/bench/profile
+# the evaluation gets what is left of the 575 s (at least 400 s expected)
+run $((575 - (SECONDS - START) - 25)) $E --planner mppi --levels 0-4 --out /tmp/ev_mppi_L0-4
+keep_eval /tmp/ev_mppi_L0-4
 tar tf $OUT/results.tar; echo "=== $(date +%T) done"

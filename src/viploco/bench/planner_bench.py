@@ -19,9 +19,10 @@ reported in the row) it grows with N · H.
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -69,15 +70,36 @@ def fresh_model(robot: str, model_cfg: im.InternalModelConfig, key: jax.Array
     return env, dims, im.init_params(key, model_cfg, dims)
 
 
-def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelConfig,
-                       robots: int, repeats: int, seed: int = 0) -> dict[str, Any]:
+@dataclasses.dataclass(frozen=True)
+class ControlStep:
+    """One robot-batch control step at fixed inputs, ready to time or profile: ``fn(*args)``
+    returns (action (B, na), plan state, model state y). Inputs are zeros (proprio, depth,
+    previous action) on an episode's first step; weights are freshly initialised."""
+
+    fn: Callable[..., Any]
+    args: tuple[Any, ...]
+    """(params, y_prev, plan state, keys (B, 2))."""
+    env: Any
+    dims: im.ModelDims
+    limits: Any
+    model: Any
+    """The :class:`~viploco.planning.mppi.PlannerModel`."""
+    proprio: jax.Array
+    depth: jax.Array
+    prev_action: jax.Array
+    first: jax.Array
+    key: jax.Array
+
+
+def control_step(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelConfig,
+                 robots: int, seed: int = 0) -> ControlStep:
+    """Alg. 1 on a new observation, then Alg. 2 (vmapped over ``robots``), as one jit."""
     key = jax.random.PRNGKey(seed)
     env, dims, params = fresh_model(robot, model_cfg, key)
     limits = robot_limits(env.spec, env.index)
     pm = internal_model_planner()
     na = env.action_size
     B = robots
-
     proprio = jnp.zeros((B, dims.proprio))
     depth = jnp.zeros((B, *dims.depth_hw))
     prev_a = jnp.zeros((B, na))
@@ -87,13 +109,25 @@ def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelC
     keys = jax.random.split(key, B)
 
     @jax.jit
-    def control_step(params, y_prev, pstate, keys):
+    def fn(params, y_prev, pstate, keys):
         X, y = im.imagine_augment(params, y_prev, prev_a, proprio, depth, first, None, keys[0])
         act, pstate, info = jax.vmap(plan, in_axes=(None, 0, 0, 0, None, None, None))(
             params, pstate, y, keys, pm, limits, cfg)
         return act, pstate, y
 
-    compile_s, total = _timed(control_step, (params, y_prev, pstate, keys), repeats)
+    return ControlStep(fn=fn, args=(params, y_prev, pstate, keys), env=env, dims=dims,
+                       limits=limits, model=pm, proprio=proprio, depth=depth,
+                       prev_action=prev_a, first=first, key=key)
+
+
+def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelConfig,
+                       robots: int, repeats: int, seed: int = 0) -> dict[str, Any]:
+    cs = control_step(robot, cfg, model_cfg, robots, seed)
+    params, y_prev = cs.args[0], cs.args[1]
+    pm, limits, na, B, key = cs.model, cs.limits, cs.env.action_size, robots, cs.key
+    proprio, depth, prev_a, first = cs.proprio, cs.depth, cs.prev_action, cs.first
+
+    compile_s, total = _timed(cs.fn, cs.args, repeats)
     peak = peak_device_memory_bytes()
     row: dict[str, Any] = {
         "device": device_name(), "robot": robot, "robots": B, "ms_per_step": total,

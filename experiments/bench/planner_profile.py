@@ -1,0 +1,205 @@
+"""Where one planner control step's time goes: kernel census of the compiled program and a
+device trace of a few calls.
+
+    python experiments/bench/planner_profile.py [--robot go1] [--calls 10] --out DIR
+
+Why: at the paper's settings one robot takes ~10 ms per control step on an H100/H200 while
+its 224 GFLOP would take ~1 ms at a realistic tensor-core rate (``planner_flops.py``), and
+neither full unrolls nor bf16 moved it (NOTES.md). Before building a fused model step, this
+says whether the time is in the kernels themselves (few, long, poorly filled matrix products)
+or between them (many short kernels, launch gaps), and which kernels dominate.
+
+Writes ``DIR/planner_profile.json`` and prints:
+
+* **HLO census** of the optimised program (backend-specific): kernels (fusions + library
+  calls such as cuBLAS GEMMs) in the entry computation and in each while-loop body, with the
+  loop's trip count where XLA knows it, and the kernels launched per control step that
+  these counts imply.
+* **Trace** (``jax.profiler``, Perfetto JSON): per control step, the wall time, the number of
+  device kernel events, their summed duration and the busy time (union of intervals) on the
+  device; the top kernels by total time. On CPU there are no device events: only the
+  census and the wall time are meaningful.
+
+The trace itself is kept as ``DIR/trace/perfetto_trace.json.gz`` (open in ui.perfetto.dev).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import glob
+import gzip
+import json
+import os
+import re
+import shutil
+import statistics
+import time
+from typing import Any
+
+import jax
+
+from viploco import model as im
+from viploco.bench.common import device_name
+from viploco.bench.planner_bench import control_step
+from viploco.planning.mppi import MPPIConfig
+
+_COMP = re.compile(r"^(?:ENTRY\s+)?%?([\w.\-]+)\s.*\{\s*$")
+_KERNEL = re.compile(r"=\s*\S+\s+(fusion|custom-call|convolution|dot|sort|all-reduce)\(")
+_WHILE = re.compile(r"while\(.*body=%?([\w.\-]+)")
+_TRIP = re.compile(r'"known_trip_count":\{"n":"(\d+)"\}')
+
+
+def hlo_census(text: str) -> dict[str, Any]:
+    """Kernel-launching instructions per computation of an optimised HLO module's text, and
+    the implied kernels per execution (while bodies × known trip counts, nested)."""
+    comps: dict[str, list[str]] = {}
+    entry = None
+    cur = None
+    for line in text.splitlines():
+        m = _COMP.match(line)
+        if m and not line.startswith(" "):
+            cur = m.group(1)
+            comps[cur] = []
+            if line.startswith("ENTRY"):
+                entry = cur
+            continue
+        if cur is not None:
+            if line.startswith("}"):
+                cur = None
+            else:
+                comps[cur].append(line)
+
+    def own(name: str) -> dict[str, int]:
+        c = collections.Counter(m.group(1) for ln in comps.get(name, ())
+                                if (m := _KERNEL.search(ln)))
+        return dict(c)
+
+    loops = []
+
+    def implied(name: str, depth: int = 0) -> float:
+        total = float(sum(own(name).values()))
+        for ln in comps.get(name, ()):
+            w = _WHILE.search(ln)
+            if not w:
+                continue
+            t = _TRIP.search(ln)
+            trips = int(t.group(1)) if t else None
+            body = w.group(1)
+            inner = implied(body, depth + 1)
+            loops.append({"body": body, "depth": depth, "trip_count": trips,
+                          "kernels_in_body": own(body), "kernels_per_trip_nested": inner})
+            total += inner * (trips if trips is not None else 1)
+        return total
+
+    if entry is None:
+        return {"error": "no ENTRY computation found"}
+    per_exec = implied(entry)
+    return {"entry_kernels": own(entry), "while_loops": loops,
+            "kernels_per_execution_implied": per_exec,
+            "unknown_trip_counts": sum(1 for lp in loops if lp["trip_count"] is None)}
+
+
+def _trace_events(trace_dir: str) -> list[dict[str, Any]]:
+    paths = glob.glob(os.path.join(trace_dir, "**", "perfetto_trace.json.gz"), recursive=True)
+    if not paths:
+        return []
+    with gzip.open(sorted(paths)[-1]) as fh:
+        data = json.load(fh)
+    return data["traceEvents"] if isinstance(data, dict) else data
+
+
+def device_kernels(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Complete ('X') events on device processes (names starting '/device:')."""
+    names = {e["pid"]: e["args"]["name"] for e in events
+             if e.get("ph") == "M" and e.get("name") == "process_name"}
+    dev = {pid for pid, n in names.items() if n.startswith("/device:")}
+    return [e for e in events if e.get("ph") == "X" and e.get("pid") in dev
+            and "dur" in e]
+
+
+def busy_us(kernels: list[dict[str, Any]]) -> float:
+    """Union of the kernels' [ts, ts + dur) intervals, microseconds."""
+    spans = sorted((float(e["ts"]), float(e["ts"]) + float(e["dur"])) for e in kernels)
+    total, end = 0.0, -1e30
+    for a, b in spans:
+        if b <= end:
+            continue
+        total += b - max(a, end)
+        end = b
+    return total
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robot", default="go1")
+    ap.add_argument("--robots", type=int, default=1)
+    ap.add_argument("--calls", type=int, default=10)
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args()
+    os.makedirs(a.out, exist_ok=True)
+    cfg = MPPIConfig()
+    cs = control_step(a.robot, cfg, im.InternalModelConfig(), a.robots)
+
+    t0 = time.perf_counter()
+    compiled = cs.fn.lower(*cs.args).compile()
+    compile_s = time.perf_counter() - t0
+    census = hlo_census(compiled.as_text())
+    jax.block_until_ready(cs.fn(*cs.args))  # warm (the jit cache holds the compiled program)
+    walls = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(cs.fn(*cs.args))
+        walls.append(time.perf_counter() - t0)
+
+    tdir = os.path.join(a.out, "trace_raw")
+    shutil.rmtree(tdir, ignore_errors=True)
+    traced = []
+    with jax.profiler.trace(tdir, create_perfetto_trace=True):
+        for _ in range(a.calls):
+            t0 = time.perf_counter()
+            jax.block_until_ready(cs.fn(*cs.args))
+            traced.append(time.perf_counter() - t0)
+    events = _trace_events(tdir)
+    kern = device_kernels(events)
+    by_name: dict[str, list[float]] = collections.defaultdict(list)
+    for e in kern:
+        by_name[e["name"]].append(float(e["dur"]))
+    top = sorted(by_name.items(), key=lambda kv: -sum(kv[1]))[:20]
+    n = a.calls
+    summary = {
+        "device": device_name(), "robot": a.robot, "robots": a.robots, "calls": n,
+        "compile_s": compile_s,
+        "ms_per_step_untraced": 1e3 * statistics.median(walls),
+        "ms_per_step_traced": 1e3 * statistics.median(traced),
+        "device_kernel_events_per_step": len(kern) / n,
+        "device_kernel_sum_ms_per_step": sum(float(e["dur"]) for e in kern) / n / 1e3,
+        "device_busy_ms_per_step": busy_us(kern) / n / 1e3,
+        "median_kernel_us": statistics.median([float(e["dur"]) for e in kern]) if kern else None,
+    }
+    top_rows = [{"name": k[:120], "per_step": len(v) / n, "mean_us": statistics.fmean(v),
+                 "total_ms_per_step": sum(v) / n / 1e3} for k, v in top]
+    result = {"summary": summary, "top_kernels": top_rows, "hlo_census": census}
+    with open(os.path.join(a.out, "planner_profile.json"), "w") as fh:
+        json.dump(result, fh, indent=1)
+    keep = glob.glob(os.path.join(tdir, "**", "perfetto_trace.json.gz"), recursive=True)
+    if keep and os.path.getsize(keep[0]) < 8e6:
+        os.makedirs(os.path.join(a.out, "trace"), exist_ok=True)
+        shutil.copy(keep[0], os.path.join(a.out, "trace", "perfetto_trace.json.gz"))
+    shutil.rmtree(tdir, ignore_errors=True)
+
+    print(f"planner profile, {summary['device']}, {a.robot}, {a.robots} robot(s), paper MPPI")
+    for k, v in summary.items():
+        print(f"  {k:34s} {v}")
+    print(f"  implied kernels per step (HLO)    {census.get('kernels_per_execution_implied')}"
+          f"  (loops with unknown trip count: {census.get('unknown_trip_counts')})")
+    for lp in census.get("while_loops", []):
+        print(f"    loop depth {lp['depth']} trips {lp['trip_count']}: body {lp['kernels_in_body']}")
+    print(f"  {'kernel':60s} {'per step':>9s} {'mean us':>9s} {'ms/step':>9s}")
+    for r in top_rows:
+        print(f"  {r['name'][:60]:60s} {r['per_step']:9.1f} {r['mean_us']:9.2f} "
+              f"{r['total_ms_per_step']:9.3f}")
+
+
+if __name__ == "__main__":
+    main()
