@@ -15,11 +15,17 @@
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
 E="python3 -m viploco.cli.eval --robot go1 --preset paper --episodes 20"
+# CALL_S: the seconds this command may run (default 575); when the session's device time is
+# short, pass less (CALL_S=400 timeout 405 bash ...) and the evaluation covers fewer levels.
+CALL_S=${CALL_S:-575}
 START=$SECONDS
 run 100 $B planner --robot go1 --robots 1 --repeats 5 --out $OUT/bench/planner_1_default.json
 run 70 python3 experiments/bench/planner_profile.py --robot go1 --calls 10 --out $OUT/bench/profile
 [ -d $OUT/bench/profile ] && tar rf $OUT/results.tar -C $OUT bench/profile && rm -rf $OUT/bench/profile
-# the evaluation gets what is left of the 575 s (at least 400 s expected)
-run $((575 - (SECONDS - START) - 25)) $E --planner mppi --levels 0-4 --out /tmp/ev_mppi_L0-4
-keep_eval /tmp/ev_mppi_L0-4
+# the evaluation gets what is left: levels 0-4 (600 robots) need ~400 s, 0-2 ~280 s, 0-1 ~220 s
+LEFT=$((CALL_S - (SECONDS - START) - 25))
+if [ $LEFT -ge 400 ]; then L=0-4; elif [ $LEFT -ge 280 ]; then L=0-2; else L=0-1; fi
+echo "=== $LEFT s left for the evaluation: levels $L"
+run $LEFT $E --planner mppi --levels $L --out /tmp/ev_mppi_L$L
+keep_eval /tmp/ev_mppi_L$L
 tar tf $OUT/results.tar; echo "=== $(date +%T) done"
