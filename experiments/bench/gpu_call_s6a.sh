@@ -22,9 +22,9 @@ START=$SECONDS
 run 100 $B planner --robot go1 --robots 1 --repeats 5 --out $OUT/bench/planner_1_default.json
 run 70 python3 experiments/bench/planner_profile.py --robot go1 --calls 10 --out $OUT/bench/profile
 [ -d $OUT/bench/profile ] && tar rf $OUT/results.tar -C $OUT bench/profile && rm -rf $OUT/bench/profile
-# the evaluation gets what is left: levels 0-4 (600 robots) need ~400 s, 0-2 ~280 s, 0-1 ~220 s
+# the evaluation gets what is left: levels 0-4 (600 robots) need ~400 s, 0-2 ~280 s, 0-1 ~200 s, 0 ~150 s
 LEFT=$((CALL_S - (SECONDS - START) - 25))
-if [ $LEFT -ge 400 ]; then L=0-4; elif [ $LEFT -ge 280 ]; then L=0-2; else L=0-1; fi
+if [ $LEFT -ge 400 ]; then L=0-4; elif [ $LEFT -ge 280 ]; then L=0-2; elif [ $LEFT -ge 200 ]; then L=0-1; else L=0; fi
 echo "=== $LEFT s left for the evaluation: levels $L"
 run $LEFT $E --planner mppi --levels $L --out /tmp/ev_mppi_L$L
 keep_eval /tmp/ev_mppi_L$L
