@@ -47,12 +47,14 @@ from viploco.planning.mppi import MPPIConfig
 _COMP = re.compile(r"^(?:ENTRY\s+)?%?([\w.\-]+)\s.*\{\s*$")
 _KERNEL = re.compile(r"=\s*\S+\s+(fusion|custom-call|convolution|dot|sort|all-reduce)\(")
 _WHILE = re.compile(r"while\(.*body=%?([\w.\-]+)")
+_CALL = re.compile(r"=\s*\S+\s+call\(.*to_apply=%?([\w.\-]+)")
 _TRIP = re.compile(r'"known_trip_count":\{"n":"(\d+)"\}')
 
 
 def hlo_census(text: str) -> dict[str, Any]:
     """Kernel-launching instructions per computation of an optimised HLO module's text, and
-    the implied kernels per execution (while bodies × known trip counts, nested)."""
+    the implied kernels per execution (called computations such as command buffers once,
+    while bodies × their known trip counts, nested)."""
     comps: dict[str, list[str]] = {}
     entry = None
     cur = None
@@ -80,6 +82,10 @@ def hlo_census(text: str) -> dict[str, Any]:
     def implied(name: str, depth: int = 0) -> float:
         total = float(sum(own(name).values()))
         for ln in comps.get(name, ()):
+            c = _CALL.search(ln)  # e.g. a command buffer (CUDA graph) around some kernels
+            if c:
+                total += implied(c.group(1), depth)
+                continue
             w = _WHILE.search(ln)
             if not w:
                 continue
@@ -109,13 +115,24 @@ def _trace_events(trace_dir: str) -> list[dict[str, Any]]:
     return data["traceEvents"] if isinstance(data, dict) else data
 
 
-def device_kernels(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Complete ('X') events on device processes (names starting '/device:')."""
-    names = {e["pid"]: e["args"]["name"] for e in events
+def device_threads(events: list[dict[str, Any]]) -> dict[tuple[int, int], str]:
+    """(pid, tid) -> "process / thread" name for the device processes ('/device:...')."""
+    procs = {e["pid"]: e["args"]["name"] for e in events
              if e.get("ph") == "M" and e.get("name") == "process_name"}
-    dev = {pid for pid, n in names.items() if n.startswith("/device:")}
-    return [e for e in events if e.get("ph") == "X" and e.get("pid") in dev
-            and "dur" in e]
+    dev = {pid for pid, n in procs.items() if n.startswith("/device:")}
+    return {(e["pid"], e["tid"]): f"{procs[e['pid']]} / {e['args']['name']}" for e in events
+            if e.get("ph") == "M" and e.get("name") == "thread_name" and e["pid"] in dev}
+
+
+def device_kernels(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Complete ('X') events on the device's stream lines (the kernels and copies). Derived
+    lines that the profiler adds beside them ("XLA Ops", "XLA Modules", "Steps") would count
+    the same time twice, so only threads named like a stream are taken when there are any."""
+    threads = device_threads(events)
+    streams = {k for k, n in threads.items() if "stream" in n.rsplit(" / ", 1)[-1].lower()}
+    keep = streams or set(threads)
+    return [e for e in events if e.get("ph") == "X" and "dur" in e
+            and (e.get("pid"), e.get("tid")) in keep]
 
 
 def busy_us(kernels: list[dict[str, Any]]) -> float:
@@ -179,7 +196,17 @@ def main() -> None:
     }
     top_rows = [{"name": k[:120], "per_step": len(v) / n, "mean_us": statistics.fmean(v),
                  "total_ms_per_step": sum(v) / n / 1e3} for k, v in top]
-    result = {"summary": summary, "top_kernels": top_rows, "hlo_census": census}
+    lines = collections.defaultdict(lambda: [0, 0.0])
+    names = device_threads(events)
+    for e in events:
+        k = (e.get("pid"), e.get("tid"))
+        if e.get("ph") == "X" and "dur" in e and k in names:
+            lines[names[k]][0] += 1
+            lines[names[k]][1] += float(e["dur"])
+    per_line = {k: {"events_per_step": v[0] / n, "sum_ms_per_step": v[1] / n / 1e3}
+                for k, v in lines.items()}
+    result = {"summary": summary, "top_kernels": top_rows, "device_lines": per_line,
+              "hlo_census": census}
     with open(os.path.join(a.out, "planner_profile.json"), "w") as fh:
         json.dump(result, fh, indent=1)
     keep = glob.glob(os.path.join(tdir, "**", "perfetto_trace.json.gz"), recursive=True)
@@ -191,6 +218,9 @@ def main() -> None:
     print(f"planner profile, {summary['device']}, {a.robot}, {a.robots} robot(s), paper MPPI")
     for k, v in summary.items():
         print(f"  {k:34s} {v}")
+    for k, v in per_line.items():
+        print(f"  line {k}: {v['events_per_step']:.0f} events, {v['sum_ms_per_step']:.3f} ms"
+              " per step")
     print(f"  implied kernels per step (HLO)    {census.get('kernels_per_execution_implied')}"
           f"  (loops with unknown trip count: {census.get('unknown_trip_counts')})")
     for lp in census.get("while_loops", []):
