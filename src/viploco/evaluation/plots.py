@@ -14,6 +14,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 
 from viploco.env.factory import terrain_name  # noqa: E402
@@ -84,6 +85,9 @@ def plot_success_return(results_files: Sequence[Path], out_png: Path,
     success, returns = aggregate(rows, "success_rate"), aggregate(rows, "mean_return")
     labels = sorted({label for label, _ in success} | {label for label, _ in returns})
     colors = {lb: plt.get_cmap("tab10")(i % 10) for i, lb in enumerate(labels)}
+    # one marker shape per method, hollow after the first: equal values stay visible
+    markers = {lb: ("o", "s", "^", "D", "v", "P")[i % 6] for i, lb in enumerate(labels)}
+    hollow = {lb: i > 0 for i, lb in enumerate(labels)}
     ncol = len(terrains)
     fig, axes = plt.subplots(2, ncol, figsize=(3.0 * ncol + 0.5, 5.6), squeeze=False,
                              sharex="col")
@@ -97,11 +101,18 @@ def plot_success_return(results_files: Sequence[Path], out_png: Path,
                 lv = np.array(list(cells))
                 mean = np.array([cells[k][0] for k in cells]) * scale
                 std = np.array([cells[k][1] for k in cells]) * scale
-                ax.plot(lv, mean, marker="o", ms=3, lw=1.5, color=colors[label], label=label)
+                ax.plot(lv, mean, marker=markers[label], ms=5 if hollow[label] else 3.5,
+                        mfc="none" if hollow[label] else colors[label], lw=1.5,
+                        color=colors[label], label=label)
                 if np.any(std > 0):
                     ax.fill_between(lv, mean - std, mean + std, color=colors[label], alpha=0.15,
                                     lw=0)
             ax.grid(alpha=0.3)
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+            shown = sorted({lv for (_, t), cells in table.items() if t == terrain for lv in cells})
+            if len(shown) == 1:  # one level: centre it instead of a ±0.05 axis around it
+                ax.set_xticks(shown)
+                ax.set_xlim(shown[0] - 0.5, shown[0] + 0.5)
             if i == 0:
                 ax.set_title(terrain.replace("_", " "))
                 ax.set_ylim(-5, 105)
