@@ -6,8 +6,9 @@
 #     call at TF32 (1024 robots took 1.86 s on the H100) x 200 calls per 20 s episode, plus
 #     compilation: ~5-6 min. Cell keys are fold_in(seed, type, level), so call B's levels 5-9
 #     complete the protocol exactly.
-#   - planner, 1 robot, default precision (the same-card baseline that call s5a lacked),
-#     and planner_profile.py (HLO kernel census + device trace of 10 control steps).
+#   - planner_profile.py, 1 robot: default, scoring after the rollout, bf16, both (the
+#     same-card default row that call s5a lacked), each with its HLO kernel census and a
+#     device trace of 10 control steps.
 #   Cheap, certain steps first; the evaluation gets the rest of the call.
 # Run as: timeout 580 bash experiments/bench/gpu_call_s6a.sh 2>&1 | tee $OUT/log.txt
 # (carry .whl). Fetch $OUT/results.tar and $OUT/log.txt.
@@ -19,8 +20,9 @@ E="python3 -m viploco.cli.eval --robot go1 --preset paper --episodes 20"
 # short, pass less (CALL_S=400 timeout 405 bash ...) and the evaluation covers fewer levels.
 CALL_S=${CALL_S:-575}
 START=$SECONDS
-run 100 $B planner --robot go1 --robots 1 --repeats 5 --out $OUT/bench/planner_1_default.json
-run 70 python3 experiments/bench/planner_profile.py --robot go1 --calls 10 --out $OUT/bench/profile
+# planner, 1 robot: default / scoring after the rollout / bf16 / both, same process, with
+# kernel census and device trace (the same-card default row that call s5a lacked)
+run 130 python3 experiments/bench/planner_profile.py --robot go1 --calls 10 --variants default,after,bf16,bf16_after --out $OUT/bench/profile
 [ -d $OUT/bench/profile ] && tar rf $OUT/results.tar -C $OUT bench/profile && rm -rf $OUT/bench/profile
 # the evaluation gets what is left: levels 0-4 (600 robots) need ~400 s, 0-2 ~280 s, 0-1 ~200 s, 0 ~150 s
 LEFT=$((CALL_S - (SECONDS - START) - 25))

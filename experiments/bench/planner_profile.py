@@ -9,7 +9,10 @@ neither full unrolls nor bf16 moved it (NOTES.md). Before building a fused model
 says whether the time is in the kernels themselves (few, long, poorly filled matrix products)
 or between them (many short kernels, launch gaps), and which kernels dominate.
 
-Writes ``DIR/planner_profile.json`` and prints:
+``--variants default,after,bf16,bf16_after`` profiles the planner's options side by side
+(scoring after the rollout, bf16 matrix products), in one process.
+
+Writes ``DIR/planner_profile.json`` (one entry per variant) and prints:
 
 * **HLO census** of the optimised program (backend-specific): kernels (fusions + library
   calls such as cuBLAS GEMMs) in the entry computation and in each while-loop body, with the
@@ -20,13 +23,15 @@ Writes ``DIR/planner_profile.json`` and prints:
   device; the top kernels by total time. On CPU there are no device events: only the
   census and the wall time are meaningful.
 
-The trace itself is kept as ``DIR/trace/perfetto_trace.json.gz`` (open in ui.perfetto.dev).
+Each variant's trace is kept as ``DIR/trace/perfetto_<variant>.json.gz`` when under 8 MB
+(open in ui.perfetto.dev).
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import glob
 import gzip
 import json
@@ -42,7 +47,7 @@ import jax
 from viploco import model as im
 from viploco.bench.common import device_name
 from viploco.bench.planner_bench import control_step
-from viploco.planning.mppi import MPPIConfig
+from viploco.planning.mppi import MatmulPrecision, MPPIConfig
 
 _COMP = re.compile(r"^(?:ENTRY\s+)?%?([\w.\-]+)\s.*\{\s*$")
 _KERNEL = re.compile(r"=\s*\S+\s+(fusion|custom-call|convolution|dot|sort|all-reduce)\(")
@@ -147,17 +152,21 @@ def busy_us(kernels: list[dict[str, Any]]) -> float:
     return total
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--robot", default="go1")
-    ap.add_argument("--robots", type=int, default=1)
-    ap.add_argument("--calls", type=int, default=10)
-    ap.add_argument("--out", required=True)
-    a = ap.parse_args()
-    os.makedirs(a.out, exist_ok=True)
-    cfg = MPPIConfig()
-    cs = control_step(a.robot, cfg, im.InternalModelConfig(), a.robots)
+VARIANTS = {
+    "default": {},
+    "after": {"score_after_rollout": True},
+    "bf16": {"matmul_precision": MatmulPrecision.BF16},
+    "bf16_after": {"matmul_precision": MatmulPrecision.BF16, "score_after_rollout": True},
+}
+"""Planner settings profiled side by side (``--variants``): the paper's MPPI with the
+options of ``MPPIConfig`` that change how, not what, it computes."""
 
+
+def profile(robot: str, robots: int, cfg: MPPIConfig, calls: int, trace_dir: str
+            ) -> dict[str, Any]:
+    """Census, untraced and traced wall times and the device-kernel statistics of one
+    planner configuration. The raw trace stays in ``trace_dir``."""
+    cs = control_step(robot, cfg, im.InternalModelConfig(), robots)
     t0 = time.perf_counter()
     compiled = cs.fn.lower(*cs.args).compile()
     compile_s = time.perf_counter() - t0
@@ -168,24 +177,22 @@ def main() -> None:
         t0 = time.perf_counter()
         jax.block_until_ready(cs.fn(*cs.args))
         walls.append(time.perf_counter() - t0)
-
-    tdir = os.path.join(a.out, "trace_raw")
-    shutil.rmtree(tdir, ignore_errors=True)
+    shutil.rmtree(trace_dir, ignore_errors=True)
     traced = []
-    with jax.profiler.trace(tdir, create_perfetto_trace=True):
-        for _ in range(a.calls):
+    with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
+        for _ in range(calls):
             t0 = time.perf_counter()
             jax.block_until_ready(cs.fn(*cs.args))
             traced.append(time.perf_counter() - t0)
-    events = _trace_events(tdir)
+    events = _trace_events(trace_dir)
     kern = device_kernels(events)
     by_name: dict[str, list[float]] = collections.defaultdict(list)
     for e in kern:
         by_name[e["name"]].append(float(e["dur"]))
     top = sorted(by_name.items(), key=lambda kv: -sum(kv[1]))[:20]
-    n = a.calls
+    n = calls
     summary = {
-        "device": device_name(), "robot": a.robot, "robots": a.robots, "calls": n,
+        "device": device_name(), "robot": robot, "robots": robots, "calls": n,
         "compile_s": compile_s,
         "ms_per_step_untraced": 1e3 * statistics.median(walls),
         "ms_per_step_traced": 1e3 * statistics.median(traced),
@@ -193,6 +200,7 @@ def main() -> None:
         "device_kernel_sum_ms_per_step": sum(float(e["dur"]) for e in kern) / n / 1e3,
         "device_busy_ms_per_step": busy_us(kern) / n / 1e3,
         "median_kernel_us": statistics.median([float(e["dur"]) for e in kern]) if kern else None,
+        "implied_kernels_per_step_hlo": census.get("kernels_per_execution_implied"),
     }
     top_rows = [{"name": k[:120], "per_step": len(v) / n, "mean_us": statistics.fmean(v),
                  "total_ms_per_step": sum(v) / n / 1e3} for k, v in top]
@@ -205,30 +213,56 @@ def main() -> None:
             lines[names[k]][1] += float(e["dur"])
     per_line = {k: {"events_per_step": v[0] / n, "sum_ms_per_step": v[1] / n / 1e3}
                 for k, v in lines.items()}
-    result = {"summary": summary, "top_kernels": top_rows, "device_lines": per_line,
-              "hlo_census": census}
-    with open(os.path.join(a.out, "planner_profile.json"), "w") as fh:
-        json.dump(result, fh, indent=1)
-    keep = glob.glob(os.path.join(tdir, "**", "perfetto_trace.json.gz"), recursive=True)
-    if keep and os.path.getsize(keep[0]) < 8e6:
-        os.makedirs(os.path.join(a.out, "trace"), exist_ok=True)
-        shutil.copy(keep[0], os.path.join(a.out, "trace", "perfetto_trace.json.gz"))
-    shutil.rmtree(tdir, ignore_errors=True)
+    return {"summary": summary, "top_kernels": top_rows, "device_lines": per_line,
+            "hlo_census": census}
 
-    print(f"planner profile, {summary['device']}, {a.robot}, {a.robots} robot(s), paper MPPI")
+
+def _print(variant: str, r: dict[str, Any]) -> None:
+    summary, census = r["summary"], r["hlo_census"]
+    print(f"planner profile [{variant}], {summary['device']}, {summary['robot']}, "
+          f"{summary['robots']} robot(s), paper MPPI")
     for k, v in summary.items():
         print(f"  {k:34s} {v}")
-    for k, v in per_line.items():
+    for k, v in r["device_lines"].items():
         print(f"  line {k}: {v['events_per_step']:.0f} events, {v['sum_ms_per_step']:.3f} ms"
               " per step")
-    print(f"  implied kernels per step (HLO)    {census.get('kernels_per_execution_implied')}"
-          f"  (loops with unknown trip count: {census.get('unknown_trip_counts')})")
+    print(f"  loops with unknown trip count: {census.get('unknown_trip_counts')}")
     for lp in census.get("while_loops", []):
         print(f"    loop depth {lp['depth']} trips {lp['trip_count']}: body {lp['kernels_in_body']}")
     print(f"  {'kernel':60s} {'per step':>9s} {'mean us':>9s} {'ms/step':>9s}")
-    for r in top_rows:
-        print(f"  {r['name'][:60]:60s} {r['per_step']:9.1f} {r['mean_us']:9.2f} "
-              f"{r['total_ms_per_step']:9.3f}")
+    for t in r["top_kernels"]:
+        print(f"  {t['name'][:60]:60s} {t['per_step']:9.1f} {t['mean_us']:9.2f} "
+              f"{t['total_ms_per_step']:9.3f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robot", default="go1")
+    ap.add_argument("--robots", type=int, default=1)
+    ap.add_argument("--calls", type=int, default=10)
+    ap.add_argument("--variants", default="default",
+                    help=f"comma-separated, of {','.join(VARIANTS)}")
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args()
+    variants = a.variants.split(",")
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        ap.error(f"unknown variant(s) {unknown}; choose from {list(VARIANTS)}")
+    os.makedirs(a.out, exist_ok=True)
+    results: dict[str, Any] = {}
+    for variant in variants:
+        cfg = dataclasses.replace(MPPIConfig(), **VARIANTS[variant])
+        tdir = os.path.join(a.out, f"trace_raw_{variant}")
+        results[variant] = profile(a.robot, a.robots, cfg, a.calls, tdir)
+        # written after every variant: a call stopped at its limit keeps what finished
+        with open(os.path.join(a.out, "planner_profile.json"), "w") as fh:
+            json.dump(results, fh, indent=1)
+        keep = glob.glob(os.path.join(tdir, "**", "perfetto_trace.json.gz"), recursive=True)
+        if keep and os.path.getsize(keep[0]) < 8e6:
+            os.makedirs(os.path.join(a.out, "trace"), exist_ok=True)
+            shutil.copy(keep[0], os.path.join(a.out, "trace", f"perfetto_{variant}.json.gz"))
+        shutil.rmtree(tdir, ignore_errors=True)
+        _print(variant, results[variant])
 
 
 if __name__ == "__main__":
