@@ -23,7 +23,6 @@ START=$SECONDS
 # planner, 1 robot: default / scoring after the rollout / bf16 / both, same process, with
 # kernel census and device trace (the same-card default row that call s5a lacked)
 run 130 python3 experiments/bench/planner_profile.py --robot go1 --calls 10 --variants default,after,bf16,bf16_after --out $OUT/bench/profile
-[ -d $OUT/bench/profile ] && tar rf $OUT/results.tar -C $OUT bench/profile && rm -rf $OUT/bench/profile
 # the evaluation gets what is left: levels 0-4 (600 robots) need ~400 s, 0-2 ~280 s, 0-1 ~200 s, 0 ~150 s
 LEFT=$((CALL_S - (SECONDS - START) - 25))
 if [ $LEFT -ge 400 ]; then L=0-4; elif [ $LEFT -ge 280 ]; then L=0-2; elif [ $LEFT -ge 200 ]; then L=0-1; else L=0; fi

@@ -8,6 +8,5 @@
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
 run 130 python3 experiments/bench/planner_profile.py --robot go1 --calls 10 --variants default,after,bf16,bf16_after --out $OUT/bench/profile
-[ -d $OUT/bench/profile ] && tar rf $OUT/results.tar -C $OUT bench/profile && rm -rf $OUT/bench/profile
 run 60 $B planner --robot go1 --robots 1 --repeats 5 --out $OUT/bench/planner_1_default.json
 tar tf $OUT/results.tar; echo "=== $(date +%T) done"

@@ -39,6 +39,7 @@ import os
 import re
 import shutil
 import statistics
+import tempfile
 import time
 from typing import Any
 
@@ -129,11 +130,13 @@ def device_threads(events: list[dict[str, Any]]) -> dict[tuple[int, int], str]:
             if e.get("ph") == "M" and e.get("name") == "thread_name" and e["pid"] in dev}
 
 
-def device_kernels(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def device_kernels(events: list[dict[str, Any]],
+                   threads: dict[tuple[int, int], str] | None = None) -> list[dict[str, Any]]:
     """Complete ('X') events on the device's stream lines (the kernels and copies). Derived
     lines that the profiler adds beside them ("XLA Ops", "XLA Modules", "Steps") would count
-    the same time twice, so only threads named like a stream are taken when there are any."""
-    threads = device_threads(events)
+    the same time twice, so only threads named like a stream are taken when there are any.
+    ``threads``: :func:`device_threads` of ``events``, if already computed."""
+    threads = device_threads(events) if threads is None else threads
     streams = {k for k, n in threads.items() if "stream" in n.rsplit(" / ", 1)[-1].lower()}
     keep = streams or set(threads)
     return [e for e in events if e.get("ph") == "X" and "dur" in e
@@ -185,7 +188,8 @@ def profile(robot: str, robots: int, cfg: MPPIConfig, calls: int, trace_dir: str
             jax.block_until_ready(cs.fn(*cs.args))
             traced.append(time.perf_counter() - t0)
     events = _trace_events(trace_dir)
-    kern = device_kernels(events)
+    names = device_threads(events)
+    kern = device_kernels(events, names)
     by_name: dict[str, list[float]] = collections.defaultdict(list)
     for e in kern:
         by_name[e["name"]].append(float(e["dur"]))
@@ -205,7 +209,6 @@ def profile(robot: str, robots: int, cfg: MPPIConfig, calls: int, trace_dir: str
     top_rows = [{"name": k[:120], "per_step": len(v) / n, "mean_us": statistics.fmean(v),
                  "total_ms_per_step": sum(v) / n / 1e3} for k, v in top]
     lines = collections.defaultdict(lambda: [0, 0.0])
-    names = device_threads(events)
     for e in events:
         k = (e.get("pid"), e.get("tid"))
         if e.get("ph") == "X" and "dur" in e and k in names:
@@ -252,7 +255,8 @@ def main() -> None:
     results: dict[str, Any] = {}
     for variant in variants:
         cfg = dataclasses.replace(MPPIConfig(), **VARIANTS[variant])
-        tdir = os.path.join(a.out, f"trace_raw_{variant}")
+        # raw traces outside --out: a call stopped mid-trace archives --out as it stands
+        tdir = tempfile.mkdtemp(prefix=f"planner_trace_{variant}_")
         results[variant] = profile(a.robot, a.robots, cfg, a.calls, tdir)
         # written after every variant: a call stopped at its limit keeps what finished
         with open(os.path.join(a.out, "planner_profile.json"), "w") as fh:
