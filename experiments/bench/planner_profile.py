@@ -231,7 +231,8 @@ def _print(variant: str, r: dict[str, Any]) -> None:
               " per step")
     print(f"  loops with unknown trip count: {census.get('unknown_trip_counts')}")
     for lp in census.get("while_loops", []):
-        print(f"    loop depth {lp['depth']} trips {lp['trip_count']}: body {lp['kernels_in_body']}")
+        print(f"    loop depth {lp['depth']} trips {lp['trip_count']}: "
+              f"body {lp['kernels_in_body']}")
     print(f"  {'kernel':60s} {'per step':>9s} {'mean us':>9s} {'ms/step':>9s}")
     for t in r["top_kernels"]:
         print(f"  {t['name'][:60]:60s} {t['per_step']:9.1f} {t['mean_us']:9.2f} "
