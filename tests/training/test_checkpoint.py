@@ -112,7 +112,7 @@ def test_resume_with_other_robot_is_refused_and_writes_nothing(tmp_path):
     assert 'env.robot: "go1" -> "cassie"' in msg
     assert "env.num_envs: 16 -> 32" in msg
     assert "train.iterations" not in msg
-    assert "resume with the original flags or start a new --out" in msg
+    assert "--resume DIR alone" in msg and "start a new --out" in msg
     assert info.value.differences == ['env.num_envs: 16 -> 32',
                                       'env.robot: "go1" -> "cassie"']
     assert _snapshot(out) == before

@@ -7,7 +7,8 @@ import math
 
 import pytest
 
-from viploco.cli.train import main
+from viploco.cli.train import main, parse_args
+from viploco.training.config import config_to_dict
 from viploco.training.logging import read_jsonl
 
 
@@ -20,7 +21,8 @@ def runs(smoke_run, tmp_path_factory):
     full = smoke_run
     part = tmp_path_factory.mktemp("train") / "part"
     _train("--out", part, "--iterations", 2)
-    _train("--resume", part, "--iterations", 3)
+    # no --preset and no config flags: the config saved in the run folder is used
+    main(["--resume", str(part), "--iterations", "3"])
     return full, part
 
 
@@ -77,6 +79,31 @@ def test_resume_with_other_robot_fails_and_writes_nothing(runs, capsys):
         main(["--preset", "smoke", "--robot", "cassie", "--resume", str(part)])
     assert e.value.code == 2
     assert "robot" in capsys.readouterr().err
+    after = {p: p.stat().st_mtime_ns for p in part.rglob("*")}
+    assert before == after
+
+
+def test_resume_defaults_come_from_the_run_folder(runs):
+    """`--resume DIR` alone restores the saved config (here the smoke preset, which differs
+    from the CLI's default quick preset), and a flag given with it still changes the field."""
+    _, part = runs
+    saved = json.loads((part / "config.json").read_text())
+    args = parse_args(["--resume", str(part)])
+    assert args.preset == "smoke"
+    assert config_to_dict(args.experiment) == saved["experiment"]
+    args = parse_args(["--resume", str(part), "--iterations", "7"])
+    assert args.experiment.train.iterations == 7
+    assert args.experiment.networks == parse_args(["--resume", str(part)]).experiment.networks
+
+
+def test_resume_alone_with_other_robot_fails_and_writes_nothing(runs, capsys):
+    _, part = runs
+    before = {p: p.stat().st_mtime_ns for p in part.rglob("*")}
+    with pytest.raises(SystemExit) as e:
+        main(["--resume", str(part), "--robot", "cassie"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert 'experiment.robot: "go1" -> "cassie"' in err and "--resume DIR alone" in err
     after = {p: p.stat().st_mtime_ns for p in part.rglob("*")}
     assert before == after
 

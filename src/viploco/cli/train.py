@@ -7,7 +7,7 @@ Examples::
     viploco-train --resume runs/cassie --iterations 600               # continue exactly
 
 ``--preset`` picks the defaults (smoke | quick | paper); every other flag overrides one
-config field. The resolved config is saved as ``<out>/config.json``; checkpoints go to
+config field. With ``--resume DIR`` the defaults are the config saved in DIR instead. The resolved config is saved as ``<out>/config.json``; checkpoints go to
 ``<out>/checkpoints``, metrics to ``<out>/metrics.jsonl`` and ``<out>/tb`` (TensorBoard), and
 the policy bundle for ``viploco-eval --checkpoint`` to ``<out>/policy``.
 """
@@ -26,7 +26,7 @@ import numpy as np
 import tyro
 
 from viploco.bench.common import peak_device_memory_bytes
-from viploco.training.config import PRESETS, ExperimentConfig, config_to_dict
+from viploco.training.config import PRESETS, ExperimentConfig, config_from_dict, config_to_dict
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,12 +35,13 @@ class TrainArgs:
 
     experiment: Annotated[ExperimentConfig, tyro.conf.arg(name="")]
     preset: str = "quick"
-    """Defaults to start from: smoke (CPU, minutes), quick (GPU, 300 iterations), paper."""
+    """Defaults to start from: smoke (CPU, minutes), quick (GPU, 300 iterations), paper. With
+    --resume and no --preset, the run's saved config is the starting point instead."""
     out: Path = Path("runs/train")
     """Run folder (must be new or empty unless --resume)."""
     resume: Path | None = None
-    """Continue the run in this folder from its latest checkpoint (same config required;
-    --iterations may be raised)."""
+    """Continue the run in this folder from its latest checkpoint, with the config saved there
+    (unless --preset is given); only --iterations and the checkpoint/log cadence may change."""
     tensorboard: bool = True
     time_limit_s: float | None = None
     """Stop cleanly once this many seconds have passed since the start (compilation
@@ -51,17 +52,40 @@ class TrainArgs:
 ALLOWED_TO_DIFFER = ("train.iterations", "train.checkpoint_every", "train.log_every")
 
 
+def _saved_defaults(run_dir: Path) -> tuple[ExperimentConfig, str] | None:
+    """The experiment config and preset saved in ``run_dir/config.json``, or None when there
+    is none to read (``run`` then reports the problem with its fix)."""
+    from viploco.training.rundir import RunDirError, load_config
+
+    try:
+        saved = load_config(run_dir)
+        return config_from_dict(ExperimentConfig, saved["experiment"]), str(saved["preset"])
+    except (RunDirError, KeyError, TypeError, ValueError):
+        return None
+
+
 def parse_args(argv: list[str] | None) -> TrainArgs:
+    """Parse the command line. The defaults come from ``--preset`` (and ``--robot``); with
+    ``--resume DIR`` and no ``--preset`` they come from the config saved in DIR, so
+    ``--resume DIR`` alone continues that run and any flag given changes that config (which
+    ``run`` then checks: only ``ALLOWED_TO_DIFFER`` may change)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--preset", default="quick")
+    pre.add_argument("--preset", default=None)
     pre.add_argument("--robot", default="go1")
+    pre.add_argument("--resume", type=Path, default=None)
     known, _ = pre.parse_known_args(argv)
-    if known.preset not in PRESETS:
+    if known.preset is not None and known.preset not in PRESETS:
         raise SystemExit(f"viploco-train: unknown --preset {known.preset!r}; choose one of "
                          f"{', '.join(PRESETS)}")
-    base = PRESETS[known.preset](known.robot)
-    return tyro.cli(TrainArgs, default=TrainArgs(experiment=base, preset=known.preset),
+    saved = (_saved_defaults(known.resume)
+             if known.resume is not None and known.preset is None else None)
+    if saved is not None:
+        base, preset = saved
+    else:
+        preset = known.preset or "quick"
+        base = PRESETS[preset](known.robot)
+    return tyro.cli(TrainArgs, default=TrainArgs(experiment=base, preset=preset),
                     args=argv, prog="viploco-train",
                     description=__doc__.split("\n\n")[0] if __doc__ else None)
 

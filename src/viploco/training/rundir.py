@@ -47,7 +47,8 @@ class ResumeMismatchError(RuntimeError):
         super().__init__(
             f"Cannot resume {run_dir}: the config differs from the saved "
             f"{run_dir / CONFIG_NAME} in {len(differences)} key(s) (old -> new):\n  {lines}\n"
-            "Fix: resume with the original flags or start a new --out."
+            "Fix: drop the flags that change these keys (viploco-train --resume DIR alone "
+            "continues with the saved config), or start a new --out."
         )
 
 
