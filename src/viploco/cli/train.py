@@ -7,9 +7,10 @@ Examples::
     viploco-train --resume runs/cassie --iterations 600               # continue exactly
 
 ``--preset`` picks the defaults (smoke | quick | paper); every other flag overrides one
-config field. With ``--resume DIR`` the defaults are the config saved in DIR instead. The resolved config is saved as ``<out>/config.json``; checkpoints go to
-``<out>/checkpoints``, metrics to ``<out>/metrics.jsonl`` and ``<out>/tb`` (TensorBoard), and
-the policy bundle for ``viploco-eval --checkpoint`` to ``<out>/policy``.
+config field. With ``--resume DIR`` the defaults are the config saved in DIR instead. The
+resolved config is saved as ``<out>/config.json``; checkpoints go to ``<out>/checkpoints``,
+metrics to ``<out>/metrics.jsonl`` and ``<out>/tb`` (TensorBoard), and the policy bundle for
+``viploco-eval --checkpoint`` to ``<out>/policy``.
 """
 
 from __future__ import annotations
