@@ -8,6 +8,8 @@ iteration wall time (rollout with the internal model in the loop, PPO and model 
 the first iteration, which carries the compilation, is left out and reported separately as
 ``first_iteration_s``). ``tracking_lin_fraction`` is the mean lin-vel tracking reward per
 step over the last 10 % of iterations divided by its maximum (scale x policy dt).
+``wall_minutes`` sums the segments of a run continued with ``--resume``; the last return is
+that of the last iteration in which episodes finished.
 """
 
 from __future__ import annotations
@@ -46,6 +48,18 @@ def summarize(run: Path) -> dict:
         v = rows[0].get(key)
         return float("nan") if v is None else float(v)
 
+    def last_finished(key: str) -> float:
+        """Last value logged in an iteration in which episodes finished (0 is logged when
+        none did)."""
+        for r in reversed(rows):
+            if r.get("episode/count", 1) and r.get(key) is not None:
+                return float(r[key])
+        return float("nan")
+
+    # perf/wall_s restarts at 0 in each --resume segment: sum the segments' last values
+    wall = [r["perf/wall_s"] for r in rows if r.get("perf/wall_s") is not None]
+    wall_s = sum(a for a, b in zip(wall, wall[1:] + [-1.0]) if b < a)
+
     levels = {k.split("/", 1)[1]: (first(k), last(k)) for k in rows[-1]
               if k.startswith("terrain/level_") and math.isfinite(last(k))}
     peak = [r.get("perf/peak_device_mem_gb") for r in rows if r.get("perf/peak_device_mem_gb")]
@@ -55,10 +69,10 @@ def summarize(run: Path) -> dict:
         "env_steps_per_s": float(steps_per_iter * len(it_s) / it_s.sum()),
         "first_iteration_s": float(rows[0]["perf/iteration_s"]),
         "peak_gpu_mem_gb": float(max(peak)) if peak else float("nan"),
-        "wall_minutes": last("perf/wall_s") / 60.0,
+        "wall_minutes": wall_s / 60.0,
         "mean_terrain_level": last("terrain/mean_level"),
         "terrain_level_first_last": levels,
-        "episode_return_first_last": (first("episode/return"), last("episode/return")),
+        "episode_return_first_last": (first("episode/return"), last_finished("episode/return")),
         "tracking_lin_fraction": float(np.mean([r["reward/tracking_lin"] for r in tail])
                                        / track_max),
         "tracking_lin_fraction_first": float(rows[0]["reward/tracking_lin"] / track_max),
