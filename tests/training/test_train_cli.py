@@ -16,6 +16,11 @@ def _train(*argv):
     main(["--preset", "smoke", *map(str, argv)])
 
 
+def _mtimes(folder):
+    """Modification time of every file below ``folder`` (to check that nothing was written)."""
+    return {p: p.stat().st_mtime_ns for p in folder.rglob("*")}
+
+
 @pytest.fixture(scope="module")
 def runs(smoke_run, tmp_path_factory):
     full = smoke_run
@@ -74,12 +79,12 @@ def test_resume_is_exact(runs):
 
 def test_resume_with_other_robot_fails_and_writes_nothing(runs, capsys):
     _, part = runs
-    before = {p: p.stat().st_mtime_ns for p in part.rglob("*")}
+    before = _mtimes(part)
     with pytest.raises(SystemExit) as e:
         main(["--preset", "smoke", "--robot", "cassie", "--resume", str(part)])
     assert e.value.code == 2
     assert "robot" in capsys.readouterr().err
-    after = {p: p.stat().st_mtime_ns for p in part.rglob("*")}
+    after = _mtimes(part)
     assert before == after
 
 
@@ -98,13 +103,13 @@ def test_resume_defaults_come_from_the_run_folder(runs):
 
 def test_resume_alone_with_other_robot_fails_and_writes_nothing(runs, capsys):
     _, part = runs
-    before = {p: p.stat().st_mtime_ns for p in part.rglob("*")}
+    before = _mtimes(part)
     with pytest.raises(SystemExit) as e:
         main(["--resume", str(part), "--robot", "cassie"])
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert 'experiment.robot: "go1" -> "cassie"' in err and "--resume DIR alone" in err
-    after = {p: p.stat().st_mtime_ns for p in part.rglob("*")}
+    after = _mtimes(part)
     assert before == after
 
 
