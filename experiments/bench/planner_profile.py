@@ -24,6 +24,11 @@ Writes ``DIR/planner_profile.json`` (one entry per variant) and prints:
   device; the top kernels by total time. On CPU there are no device events: only the
   census and the wall time are meaningful.
 
+XLA flags (e.g. CUDA graphs for whole while loops, ``XLA_FLAGS="--xla_gpu_enable_command_buffer=
++WHILE,+CONDITIONAL --xla_gpu_graph_min_graph_size=1"``) are read from the environment as
+usual and recorded in each summary; compare such a run with a default one on the same card.
+While profiling, XLA may run without command buffers: the untraced wall time is the number.
+
 Each variant's trace is kept as ``DIR/trace/perfetto_<variant>.json.gz`` when under 8 MB
 (open in ui.perfetto.dev).
 """
@@ -225,7 +230,7 @@ def profile(robot: str, robots: int, cfg: MPPIConfig, calls: int, trace_dir: str
     n = calls
     summary = {
         "device": device_name(), "robot": robot, "robots": robots, "calls": n,
-        "compile_s": compile_s,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""), "compile_s": compile_s,
         "ms_per_step_untraced": 1e3 * statistics.median(walls),
         "ms_per_step_traced": 1e3 * statistics.median(traced),
         "device_kernel_events_per_step": len(kern) / n,
