@@ -9,8 +9,10 @@ from viploco.cli.eval import main
 
 def test_eval_smoke_with_planner(smoke_run, tmp_path):
     out = tmp_path / "ev"
+    # 4 s episodes (the preset's 15 s is pinned below): this checks the plumbing, and the
+    # smoke-trained policy cannot reach a goal anyway
     main(["--robot", "go1", "--checkpoint", str(smoke_run / "policy"), "--planner", "mppi",
-          "--preset", "smoke", "--out", str(out)])
+          "--preset", "smoke", "--episode-s", "4", "--out", str(out)])
     data = json.loads((out / "results.json").read_text())
     rows = data["rows"]
     assert len(rows) == 1
@@ -76,3 +78,26 @@ def test_plan_application_option_takes_the_documented_lowercase_values():
     assert tyro.cli(EvalArgs, args=[]).plan_application == PlanApplication.RESIDUAL
     parsed = tyro.cli(EvalArgs, args=["--plan-application", "direct"])
     assert parsed.plan_application == PlanApplication.DIRECT
+
+
+def test_smoke_episodes_are_long_enough_to_succeed():
+    """The smoke preset's episodes must let the built-in policy reach the slope's level-0 goal
+    from the farthest spawn at the evaluation command; 4 s (the first value) could not."""
+    import jax
+
+    from viploco.cli.eval import SMOKE_EPISODE_S, default_checkpoint
+    from viploco.env.factory import robot_tile_config
+    from viploco.evaluation.evaluate import EvalConfig
+    from viploco.robots.spec import load_spec
+    from viploco.terrain.tiles import generate
+    from viploco.terrain.types import TerrainType
+    from viploco.training.export import read_config
+
+    tiles = robot_tile_config(load_spec("go1"),
+                              read_config(default_checkpoint("go1")).tiles).tiles
+    goal_x = float(generate(TerrainType.SLOPE, 0, jax.random.PRNGKey(0), tiles).goal_x)
+    assert goal_x == pytest.approx(1.5 + 2 * 2.5 + 0.5)  # platform, two ramps, margin
+    farthest = goal_x + tiles.spawn_xy_noise
+    need_s = farthest / EvalConfig.command_vx  # the dataclass default
+    assert need_s == pytest.approx(8.0 / 0.6)
+    assert need_s < SMOKE_EPISODE_S

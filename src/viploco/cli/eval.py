@@ -34,6 +34,13 @@ from viploco.planning.mppi import MPPIConfig
 
 DEFAULT_POLICIES = {"go1": "go1_policy"}
 """Policy bundles shipped in viploco/assets (the built-in default per robot)."""
+SMOKE_EPISODE_S = 15.0
+"""Episode length of the smoke preset [s], chosen so that success is possible: on the slope
+tile at level 0 the goal is at x = 7 m (1.5 m platform, two 2.5 m ramps, 0.5 m margin) and a
+robot may spawn as far back as x = -1 m; those 8 m take 13.3 s at the 0.6 m/s evaluation
+command (at 4 s, the preset's first value, no episode could ever succeed)."""
+PAPER_EPISODE_S = 20.0
+"""Episode length of the paper preset [s]."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,10 +61,11 @@ class EvalArgs:
     episodes: int | None = None
     """Episodes per cell; default per preset (smoke: 2, paper: 20)."""
     preset: str = "smoke"
-    """smoke: one terrain (slope unless --terrain), level 0, 2 short episodes, small MPPI;
+    """smoke: one terrain (slope unless --terrain), level 0, 2 episodes of 15 s, small MPPI;
     paper: six terrains, levels 0-9, 20 episodes, the paper's MPPI settings."""
     episode_s: float | None = None
-    """Episode length [s]; default per preset (smoke: 4, paper: 20)."""
+    """Episode length [s]; default per preset (smoke: 15, long enough to reach the slope's
+    goal at the 0.6 m/s command; paper: 20)."""
     plan_application: Annotated[PlanApplication, tyro.conf.EnumChoicesFromValues] = (
         PlanApplication.RESIDUAL)
     """With --planner mppi: 'residual' (the expert actor acts at 50 Hz, shifted by the plan's
@@ -138,7 +146,8 @@ def run(args: EvalArgs) -> Path:
     terrains = resolve_terrains(args.terrain, smoke)
     levels = _levels(args.levels) if args.levels else ((0,) if smoke else tuple(range(10)))
     episodes = args.episodes if args.episodes is not None else (2 if smoke else 20)
-    episode_s = args.episode_s if args.episode_s is not None else (4.0 if smoke else 20.0)
+    episode_s = args.episode_s if args.episode_s is not None else (
+        SMOKE_EPISODE_S if smoke else PAPER_EPISODE_S)
     mppi = args.mppi
     if smoke and mppi == MPPIConfig():
         mppi = MPPIConfig(num_samples=32, iterations=2, policy_samples=4, num_elites=8)
