@@ -7,9 +7,11 @@
 #     compilation: ~5-6 min. Cell keys are fold_in(seed, type, level), so call B's levels 5-9
 #     complete the protocol exactly.
 #   - planner_profile.py, 1 robot: default (the same-card default row that call s5a
-#     lacked), step noise drawn in the chain (the planner before session 7), scoring after
-#     the rollout, bf16, both; each with its HLO kernel census and a device trace of 10
-#     control steps.
+#     lacked), step noise drawn in the chain (the planner before session 7), bf16 with
+#     scoring after the rollout; each with its HLO kernel census and a device trace of 10
+#     control steps; then default and bf16_after again with CUDA graphs for whole while
+#     loops ($CMDBUF, session 10). (Session 10 cut the after-only and bf16-only variants
+#     to make room for the CUDA-graph rows: session 5 measured bf16 on the H200.)
 #   Cheap, certain steps first; the evaluation gets the rest of the call.
 # Run as: timeout 580 bash experiments/bench/gpu_call_s6a.sh 2>&1 | tee $OUT/log.txt
 # (carry .whl). Fetch $OUT/results.tar and $OUT/log.txt.
@@ -23,7 +25,9 @@ CALL_S=${CALL_S:-575}
 START=$SECONDS
 # planner, 1 robot: the five variants above in one process, each with its kernel census and
 # device trace
-run 160 python3 experiments/bench/planner_profile.py --robot go1 --calls 10 --variants default,keys_in_chain,after,bf16,bf16_after --out $OUT/bench/profile
+run 110 python3 experiments/bench/planner_profile.py --robot go1 --calls 10 --variants default,keys_in_chain,bf16_after --out $OUT/bench/profile
+XLA_FLAGS="$CMDBUF" run 80 python3 experiments/bench/planner_profile.py --robot go1 --calls 10 \
+  --variants default,bf16_after --out $OUT/bench/profile_cmdbuf
 # the evaluation gets what is left: levels 0-4 (600 robots) need ~400 s, 0-2 ~280 s, 0-1 ~200 s, 0 ~150 s
 LEFT=$((CALL_S - (SECONDS - START) - 25))
 if [ $LEFT -ge 400 ]; then L=0-4; elif [ $LEFT -ge 280 ]; then L=0-2; elif [ $LEFT -ge 200 ]; then L=0-1; else L=0; fi
