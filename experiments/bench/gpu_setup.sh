@@ -1,12 +1,8 @@
 #!/usr/bin/env bash
 # Source on the GPU machine: installs the carried wheels (.whl/) and this checkout.
-# .whl/ (git-ignored, carried) must hold the packages the 'cuda' image lacks: mujoco 3.17.0
-# (cp312), mujoco-mjx 3.17.0, trimesh (mjx imports it), glfw, tyro, docstring-parser,
-# typeguard, tensorboardX, distrax 0.1.9, tfp-nightly, dm-tree, gast, decorator
-# (download command: the device README's pip download line; versions used on 2026-12-16:
-# trimesh 5.2.5, glfw 2.11.1, tyro 1.0.17, docstring_parser 0.18.0, typeguard 4.7.0,
-# tensorboardX 2.6.5, tfp-nightly 0.26.0.dev20261128, dm-tree 0.1.10, gast 0.7.0,
-# decorator 5.3.2).
+# .whl/ (git-ignored, carried) must hold the packages the 'cuda' image lacks (mujoco, mujoco-mjx,
+# trimesh (mjx imports it), glfw, tyro and its needs, tensorboardX, distrax and its needs):
+# experiments/bench/fetch_wheels.sh fetches them, with the versions seen working.
 #
 # Results: every step's files go into ONE uncompressed archive, $OUT/results.tar, appended
 # as soon as the step ends, so a call stopped at its limit (or a machine taken back after

@@ -28,6 +28,7 @@ from viploco import model as im
 from viploco.training.checkpoint import Checkpointer
 from viploco.training.config import ExperimentConfig, config_from_dict, config_to_dict
 from viploco.training.networks import ActorCriticParams
+from viploco.training.rundir import atomic_write_text
 
 BUNDLE_MARKER = "policy_bundle.json"
 BUNDLE_FORMAT = "viploco-policy/2"
@@ -113,11 +114,12 @@ def export_policy(trainer: Any, ts: Any, out_dir: Path | str) -> Path:
     with Checkpointer(out, max_to_keep=1) as ck:
         ck.save(int(ts.iteration), small, {"robot": trainer.cfg.robot,
                                            "iteration": int(ts.iteration)})
-    (out / "config.json").write_text(json.dumps({"experiment": config_to_dict(trainer.cfg)},
-                                                indent=2))
-    (out / BUNDLE_MARKER).write_text(json.dumps({"format": BUNDLE_FORMAT,
-                                                 "robot": trainer.cfg.robot,
-                                                 "iteration": int(ts.iteration)}))
+    # atomic: a re-export into an existing bundle killed mid-write keeps the old, readable files
+    atomic_write_text(out / "config.json",
+                      json.dumps({"experiment": config_to_dict(trainer.cfg)}, indent=2))
+    atomic_write_text(out / BUNDLE_MARKER, json.dumps({"format": BUNDLE_FORMAT,
+                                                       "robot": trainer.cfg.robot,
+                                                       "iteration": int(ts.iteration)}))
     return out
 
 
