@@ -14,6 +14,7 @@ from pathlib import Path
 import tyro
 
 from viploco.bench.common import print_table, run_metadata, write_json
+from viploco.cli import helptext
 from viploco.env.tile_terrain import TileTerrainConfig
 from viploco.model.config import InternalModelConfig
 from viploco.planning.mppi import MPPIConfig
@@ -132,6 +133,7 @@ def run_planner(args: PlannerBench) -> list[dict]:
 
 
 def main(argv: list[str] | None = None) -> None:
+    helptext.install()
     cmd = tyro.extras.subcommand_cli_from_dict(
         {"env": EnvBench, "depth": DepthBench, "planner": PlannerBench}, prog="viploco-bench",
         args=argv,

@@ -29,6 +29,7 @@ from typing import Annotated, Any
 
 import tyro
 
+from viploco.cli import helptext
 from viploco.planning.application import PlanApplication
 from viploco.planning.mppi import MPPIConfig
 
@@ -215,6 +216,7 @@ def run(args: EvalArgs) -> Path:
 def main(argv: list[str] | None = None) -> None:
     if "DISPLAY" not in os.environ:
         os.environ.setdefault("MUJOCO_GL", "egl")
+    helptext.install()
     args = tyro.cli(EvalArgs, args=argv, prog="viploco-eval",
                     description=__doc__.split("\n\n")[0] if __doc__ else None)
     from viploco.robots.spec import RobotSpecError

@@ -27,6 +27,7 @@ import numpy as np
 import tyro
 
 from viploco.bench.common import peak_device_memory_bytes
+from viploco.cli import helptext
 from viploco.training.config import PRESETS, ExperimentConfig, config_from_dict, config_to_dict
 
 
@@ -86,6 +87,7 @@ def parse_args(argv: list[str] | None) -> TrainArgs:
     else:
         preset = known.preset or "quick"
         base = PRESETS[preset](known.robot)
+    helptext.install()
     return tyro.cli(TrainArgs, default=TrainArgs(experiment=base, preset=preset),
                     args=argv, prog="viploco-train",
                     description=__doc__.split("\n\n")[0] if __doc__ else None)

@@ -28,6 +28,7 @@ from typing import Any
 
 import tyro
 
+from viploco.cli import helptext
 from viploco.env.factory import TERRAIN_CHOICES, parse_terrain
 from viploco.terrain.types import NUM_LEVELS
 
@@ -185,6 +186,7 @@ def run(args: ViewArgs) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
+    helptext.install()
     args = tyro.cli(ViewArgs, args=argv, prog="viploco-view",
                     description=(__doc__ or "").replace("``", "").replace("::", ":"))
     try:
