@@ -19,8 +19,8 @@ def test_wrapped_lines_are_joined_and_structure_is_kept():
         indented code
     """
     assert join_wrapped_lines(doc).split("\n") == [
-        "First line of a field docstring that wraps (here) and goes on with --a-flag and "
-        "more words.",
+        ("First line of a field docstring that wraps (here) and goes on with --a-flag and "
+         "more words."),
         "",
         "Second paragraph:",
         "- an item that",
