@@ -30,9 +30,13 @@ DEFAULT_METRICS = ("episode/return", "model/loss", "model/reward_nll", "model/va
 
 
 def _window(text: str) -> tuple[int, int]:
-    lo, hi = (int(v) for v in text.split("-"))
-    if not 0 <= lo < hi:
-        raise argparse.ArgumentTypeError(f"window {text!r}: want LO-HI with 0 <= LO < HI")
+    """'LO-HI' -> (LO, HI); ValueError naming the expected form otherwise."""
+    parts = text.split("-")
+    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+        raise ValueError(f"window {text!r}: write LO-HI, e.g. 250-300")
+    lo, hi = int(parts[0]), int(parts[1])
+    if lo >= hi:
+        raise ValueError(f"window {text!r}: LO must be below HI")
     return lo, hi
 
 
@@ -51,8 +55,11 @@ def main() -> None:
         runs[name] = {int(r["step"]): r for r in read_jsonl(Path(folder) / "metrics.jsonl")}
     metrics = [m for m in a.metrics.split(",") if m]
     reached = min(max(r) for r in runs.values()) + 1
-    windows = ([_window(w) for w in a.windows.split(",")] if a.windows
-               else [(max(reached - 100, 0), reached)])
+    try:
+        windows = ([_window(w) for w in a.windows.split(",")] if a.windows
+                   else [(max(reached - 100, 0), reached)])
+    except ValueError as e:
+        ap.error(str(e))
 
     def mean(rows: dict[int, dict], key: str, lo: int, hi: int) -> float | None:
         vals = [rows[i][key] for i in range(lo, hi) if i in rows and key in rows[i]]
