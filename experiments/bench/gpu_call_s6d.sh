@@ -5,8 +5,9 @@
 # half the sequential GRU steps per update; session 11's CPU A/B found it learns the model
 # nearly as well, while 2 updates of 80, the earlier candidate, learned it several times
 # slower: experiments/results/cpu_model_update_ab/); steps/s per iteration are in each
-# metrics.jsonl (the first iteration holds the compilation). Then the planner with bf16 and scoring after the rollout, and the plans'
-# agreement across precisions (planner_precision_check.py).
+# metrics.jsonl (the first iteration holds the compilation). Then the planner with bf16 and
+# scoring after the rollout, and the plans' agreement across precisions
+# (planner_precision_check.py).
 # Run as: timeout 580 bash experiments/bench/gpu_call_s6d.sh 2>&1 | tee $OUT/log.txt
 # (carry .whl). Fetch $OUT/results.tar and $OUT/log.txt.
 set -u
