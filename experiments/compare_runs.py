@@ -80,9 +80,8 @@ def main() -> None:
          "iterations_reached": {n: max(r) + 1 for n, r in runs.items()}, "rows": table},
         indent=2))
     cols = 3
-    fig, axes = plt.subplots((len(metrics) + cols - 1) // cols, cols,
-                             figsize=(5 * cols, 3.2 * ((len(metrics) + cols - 1) // cols)),
-                             squeeze=False)
+    nrows = -(-len(metrics) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(5 * cols, 3.2 * nrows), squeeze=False)
     for ax, m in zip(axes.flat, metrics):
         for name, rows in runs.items():
             # iteration 0's timings include compilation
