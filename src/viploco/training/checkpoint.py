@@ -51,6 +51,7 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
@@ -318,7 +319,8 @@ class Checkpointer:
         leaves = []
         for i, (x, info) in enumerate(zip(t_leaves, t_infos)):
             if _entry(i) not in flat:  # an empty leaf: same shape/dtype/sharding as target
-                leaves.append(x)
+                leaves.append(jnp.zeros(x.shape, x.dtype) if isinstance(x, jax.ShapeDtypeStruct)
+                              else x)
                 continue
             value = flat[_entry(i)]
             if tuple(np.shape(value)) != tuple(info["shape"]):

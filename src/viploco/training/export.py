@@ -151,7 +151,9 @@ def load_policy(path: Path | str, robot: str | None = None) -> tuple[PolicyBundl
     small = dataclasses.replace(cfg, train=dataclasses.replace(
         cfg.train, num_envs=max(cfg.train.model_batch, 1)))
     trainer = Trainer(small)
-    ts = trainer.init(jax.random.PRNGKey(0))
+    # shapes only: the restore target needs no values, and compiling the train state's
+    # initialisation (env reset included) took ~50 s of a 2-core CPU's cold start
+    ts = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
     is_bundle = (path / BUNDLE_MARKER).is_file()
     if is_bundle:
         marker = json.loads((path / BUNDLE_MARKER).read_text())
@@ -160,8 +162,9 @@ def load_policy(path: Path | str, robot: str | None = None) -> tuple[PolicyBundl
                 f"{path} is a policy bundle of format {marker.get('format', 'viploco-policy/1')!r}"
                 f", this viploco reads {BUNDLE_FORMAT!r}; re-export it from its training run "
                 "(viploco.training.export.export_policy) or retrain")
-        target = compress(PolicyBundle(ac_params=ts.ac_params, model_params=ts.model_params,
-                                       normalizer=ts.normalizer, cfg=cfg))
+        target = jax.eval_shape(lambda t: compress(PolicyBundle(
+            ac_params=t.ac_params, model_params=t.model_params, normalizer=t.normalizer,
+            cfg=cfg)), ts)
         with Checkpointer(path) as ck:
             restored = ck.restore_latest(target)
         if restored is None:
