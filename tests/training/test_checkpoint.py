@@ -464,3 +464,9 @@ def test_empty_leaves_round_trip(tmp_path):
         out, step, _ = ck.restore_latest(target)
     assert step == 1 and out["empty"].shape == (4, 0)
     assert float(out["a"][2]) == 2.0 and float(out["b"].sum()) == 4.0
+    # into an abstract target (what load_policy passes): the empty leaf comes back an array
+    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), target)
+    with Checkpointer(tmp_path) as ck:
+        out, _, _ = ck.restore_latest(abstract)
+    assert isinstance(out["empty"], jax.Array) and out["empty"].shape == (4, 0)
+    assert float(out["b"].sum()) == 4.0
