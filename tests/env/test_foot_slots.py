@@ -145,7 +145,7 @@ def test_per_foot_slots_step_like_the_shared_window():
     B = 4
     step_w = jax.jit(jax.vmap(window.step, in_axes=(0, 0, None)), static_argnums=2)
     step_p = jax.jit(jax.vmap(per_foot.step, in_axes=(0, 0, None)), static_argnums=2)
-    s = jax.vmap(window.reset)(jax.random.split(jax.random.PRNGKey(0), B))
+    s = jax.jit(jax.vmap(window.reset))(jax.random.split(jax.random.PRNGKey(0), B))
     data0 = jax.tree.map(lambda a: jnp.broadcast_to(a, (B,) + a.shape), per_foot._data0)
     key = jax.random.PRNGKey(1)
     checked = 0

@@ -42,7 +42,7 @@ def test_no_collide_env_stands_and_terminates_on_sunk_trunk(env):
     no termination; a trunk placed into the floor (upright, at rest) terminates on the first
     step from the geometric test alone (gravity and velocity checks are not triggered)."""
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
-    st = jax.vmap(env.reset)(keys)
+    st = jax.jit(jax.vmap(env.reset))(keys)
     qpos = st.data.qpos.at[1, 2].set(0.03)  # env 1: base 3 cm above the floor (trunk half 5.7 cm)
     st = st.replace(data=st.data.replace(qpos=qpos))
     step = jax.vmap(env.step, in_axes=(0, 0, None))
@@ -98,7 +98,7 @@ def test_geometric_contacts_agree_with_solver_contacts_on_stairs():
             return st, (jax.vmap(by_force)(st.data), jax.vmap(geometric)(st.data, st.info.terrain))
         return jax.lax.scan(body, st, jax.random.split(key, 150))
 
-    st = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), n))
+    st = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
     _, (force, geo) = roll(st, jax.random.PRNGKey(1))
     force, geo = np.asarray(force), np.asarray(geo)
     assert force.sum() > 0, "the rollout must produce some leg contacts to compare"

@@ -22,7 +22,7 @@ def _actions(ctrl, env_state, steps, key):
 def test_residual_with_a_trivial_planner_is_the_expert_and_direct_is_not(smoke_run):
     bundle, trainer = load_policy(smoke_run / "policy", robot="go1")
     env = trainer.env
-    state = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(1), 2))
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(1), 2))
     trivial = MPPIConfig(num_samples=0, policy_samples=1, num_elites=1, iterations=1)
     key = jax.random.PRNGKey(7)
     steps = env.cfg.model_decimation + 2  # two model ticks (t = 0 and t = decimation)
