@@ -52,6 +52,9 @@ def test_quickstart_runs_top_to_bottom(tmp_path, monkeypatch):
         mod.display = lambda obj: shown.append(obj)
         pkg = types.ModuleType("IPython")
         pkg.display = mod
+        # what matplotlib reads once an "IPython" module is loaded: no shell, a recent version
+        pkg.get_ipython = lambda: None
+        pkg.version_info = (9, 0, 0)
         monkeypatch.setitem(sys.modules, "IPython", pkg)
         monkeypatch.setitem(sys.modules, "IPython.display", mod)
     scope: dict = {"__name__": "__main__"}
