@@ -93,21 +93,19 @@ class EvalArgs:
 def _levels(text: str) -> tuple[int, ...]:
     text = text.strip()
     try:
-        bounds = tuple(int(x) for x in text.split("-")) if "-" in text else None
-        listed = None if bounds else tuple(int(x) for x in text.split(",") if x.strip())
-        if bounds is not None and len(bounds) != 2:
-            raise ValueError
+        if "-" in text:
+            a, b = (int(x) for x in text.split("-"))
+            out = tuple(range(a, b + 1))
+        else:
+            out = tuple(int(x) for x in text.split(",") if x.strip())
     except ValueError:
         raise ValueError(f"--levels must look like '0-9' or '0,3,5', got {text!r}") from None
-    if bounds:
-        a, b = bounds
-        if a > b:
-            raise ValueError(f"--levels range {text!r} runs backwards; write it low-high, "
-                             f"e.g. '{b}-{a}'")
-        listed = tuple(range(a, b + 1))
-    if not listed or min(listed) < 0 or max(listed) > 9:
+    if "-" in text and a > b:
+        raise ValueError(f"--levels range {text!r} runs backwards; write it low-high, "
+                         f"e.g. '{b}-{a}'")
+    if not out or min(out) < 0 or max(out) > 9:
         raise ValueError(f"--levels must be within 0..9, got {text!r}")
-    return listed
+    return out
 
 
 def default_checkpoint(robot: str) -> Path:

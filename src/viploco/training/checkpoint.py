@@ -319,8 +319,8 @@ class Checkpointer:
         leaves = []
         for i, (x, info) in enumerate(zip(t_leaves, t_infos)):
             if _entry(i) not in flat:  # an empty leaf: same shape/dtype/sharding as target
-                leaves.append(jnp.zeros(x.shape, x.dtype) if isinstance(x, jax.ShapeDtypeStruct)
-                              else x)
+                leaves.append(jnp.zeros(x.shape, x.dtype, device=x.sharding)
+                              if isinstance(x, jax.ShapeDtypeStruct) else x)
                 continue
             value = flat[_entry(i)]
             if tuple(np.shape(value)) != tuple(info["shape"]):

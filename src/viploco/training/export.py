@@ -104,13 +104,17 @@ def expand(stored: PolicyBundle) -> PolicyBundle:
         model_params=jax.tree.map(_expand_leaf, stored.model_params, is_leaf=is_q))
 
 
+def policy_of(ts: Any, cfg: ExperimentConfig) -> PolicyBundle:
+    """The policy part of a training state ``ts`` (or of its ``jax.eval_shape``)."""
+    return PolicyBundle(ac_params=ts.ac_params, model_params=ts.model_params,
+                        normalizer=ts.normalizer, cfg=cfg)
+
+
 def export_policy(trainer: Any, ts: Any, out_dir: Path | str) -> Path:
     """Write the policy part of a training state ``ts`` as a bundle folder."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    bundle = PolicyBundle(ac_params=ts.ac_params, model_params=ts.model_params,
-                          normalizer=ts.normalizer, cfg=trainer.cfg)
-    small = jax.device_get(compress(bundle))
+    small = jax.device_get(compress(policy_of(ts, trainer.cfg)))
     with Checkpointer(out, max_to_keep=1) as ck:
         ck.save(int(ts.iteration), small, {"robot": trainer.cfg.robot,
                                            "iteration": int(ts.iteration)})
@@ -148,31 +152,27 @@ def load_policy(path: Path | str, robot: str | None = None) -> tuple[PolicyBundl
     if robot is not None and cfg.robot != robot:
         raise PolicyLoadError(f"checkpoint {path} is for robot {cfg.robot!r}, not {robot!r}; "
                               f"pass --robot {cfg.robot} or a {robot} checkpoint")
+    if not (path / BUNDLE_MARKER).is_file():
+        if (path / "policy" / BUNDLE_MARKER).is_file():
+            return load_policy(path / "policy", robot)
+        raise PolicyLoadError(f"{path} is not a policy bundle (no {BUNDLE_MARKER}); pass a "
+                              "bundle folder such as <run>/policy written by viploco-train")
+    marker = json.loads((path / BUNDLE_MARKER).read_text())
+    if marker.get("format") != BUNDLE_FORMAT:
+        raise PolicyLoadError(
+            f"{path} is a policy bundle of format {marker.get('format', 'viploco-policy/1')!r}"
+            f", this viploco reads {BUNDLE_FORMAT!r}; re-export it from its training run "
+            "(viploco.training.export.export_policy) or retrain")
     small = dataclasses.replace(cfg, train=dataclasses.replace(
         cfg.train, num_envs=max(cfg.train.model_batch, 1)))
     trainer = Trainer(small)
     # shapes only: the restore target needs no values, and compiling the train state's
     # initialisation (env reset included) took ~50 s of a 2-core CPU's cold start
-    ts = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
-    is_bundle = (path / BUNDLE_MARKER).is_file()
-    if is_bundle:
-        marker = json.loads((path / BUNDLE_MARKER).read_text())
-        if marker.get("format") != BUNDLE_FORMAT:
-            raise PolicyLoadError(
-                f"{path} is a policy bundle of format {marker.get('format', 'viploco-policy/1')!r}"
-                f", this viploco reads {BUNDLE_FORMAT!r}; re-export it from its training run "
-                "(viploco.training.export.export_policy) or retrain")
-        target = jax.eval_shape(lambda t: compress(PolicyBundle(
-            ac_params=t.ac_params, model_params=t.model_params, normalizer=t.normalizer,
-            cfg=cfg)), ts)
-        with Checkpointer(path) as ck:
-            restored = ck.restore_latest(target)
-        if restored is None:
-            raise PolicyLoadError(f"{path} holds no checkpoint")
-        bundle = expand(restored[0])
-    elif (path / "policy" / BUNDLE_MARKER).is_file():
-        return load_policy(path / "policy", robot)
-    else:
-        raise PolicyLoadError(f"{path} is not a policy bundle (no {BUNDLE_MARKER}); pass a "
-                              "bundle folder such as <run>/policy written by viploco-train")
+    target = jax.eval_shape(lambda k: compress(policy_of(trainer.init(k), cfg)),
+                            jax.random.PRNGKey(0))
+    with Checkpointer(path) as ck:
+        restored = ck.restore_latest(target)
+    if restored is None:
+        raise PolicyLoadError(f"{path} holds no checkpoint")
+    bundle = expand(restored[0])
     return bundle, trainer
