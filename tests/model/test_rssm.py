@@ -12,6 +12,9 @@ from viploco.model import (
     ModelState,
     imagine_step_from_noise,
     imagine_step_with_logp,
+    initial_state,
+    observe_sequence,
+    observe_step,
     physical_params,
     prior_noise,
 )
@@ -155,6 +158,38 @@ def test_imagine_step_from_noise_matches_the_key(params, make_inputs, cfg, dims)
         np.testing.assert_array_equal(a, c)
     idx = np.argmax(np.asarray(y_key.z).reshape(b, cfg.stoch, cfg.classes), -1)
     np.testing.assert_array_equal(idx, jax.random.categorical(key, logp))
+
+
+def test_observe_sequence_equals_a_loop_of_observe_steps(params, batch) -> None:
+    """The sequence computes the prior's heads after its scan, on all (T, B) at once; it
+    must give what observe_step gives step by step (same keys, a reset at t = 3 in env 1):
+    posterior, prior (h, z sample, Euler-integrated x) and both log-probs."""
+    t_len, b = batch.is_first.shape
+    prev_action = jnp.concatenate([jnp.zeros_like(batch.action[:1]), batch.action[:-1]], 0)
+    key = jax.random.PRNGKey(7)
+
+    @jax.jit
+    def both(p):
+        seq = observe_sequence(p, prev_action, batch.proprio, batch.depth, batch.is_first, key)
+        state, steps = initial_state(p, b), []
+        for t, k in enumerate(jax.random.split(key, t_len)):
+            first = batch.is_first[t] | (t == 0)
+            post, prior, stats = observe_step(p, state, prev_action[t], batch.proprio[t],
+                                              batch.depth[t], first, k)
+            steps.append((post, prior, stats))
+            state = post
+        return seq, jax.tree.map(lambda *a: jnp.stack(a), *steps)
+
+    seq, loop = both(params)
+    assert bool(batch.is_first[3, 1]) and not bool(batch.is_first[3, 0])
+    names = ["post", "prior", "stats"]
+    for name, a, c in zip(names, seq, loop):
+        for leaf_a, leaf_c in zip(jax.tree.leaves(a), jax.tree.leaves(c)):
+            assert leaf_a.shape == leaf_c.shape, name
+            np.testing.assert_allclose(leaf_a, leaf_c, rtol=1e-5, atol=1e-5, err_msg=name)
+    # the prior's x is an Euler step from the previous posterior x (and from the reset state
+    # where an episode starts), not from the posterior at the same t
+    assert not np.allclose(seq[1].x[1:], seq[0].x[1:])
 
 
 def test_init_params_deterministic_per_key(params, cfg, dims) -> None:

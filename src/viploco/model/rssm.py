@@ -92,8 +92,16 @@ def _prior(params: InternalModelParams, state: ModelState, action: Array, gumbel
     """One prior step with the latent's Gumbel noise given (:func:`prior_noise`); returns
     the new state and the prior log-probs (B, stoch, classes)."""
     h = _apply(params, InternalModel.step_deter, state.h, state.z, state.x, action)
+    return _prior_heads(params, h, state.x, gumbel)
+
+
+def _prior_heads(params: InternalModelParams, h: Array, x_prev: Array, gumbel: Array
+                 ) -> tuple[ModelState, Array]:
+    """The prior's outputs given its GRU state: d^z(h) sampled with ``gumbel`` and
+    d^x(h, x_prev). Leaves (..., ...): any leading axes (one step's batch, or a whole
+    sequence's (T, B) at once in :func:`observe_sequence`)."""
     logp = _apply(params, InternalModel.prior_logp, h)
-    x = _apply(params, InternalModel.dynamics_x, h, state.x)
+    x = _apply(params, InternalModel.dynamics_x, h, x_prev)
     return ModelState(h=h, z=sample_straight_through_gumbel(gumbel, logp), x=x), logp
 
 
@@ -109,6 +117,29 @@ def embed(params: InternalModelParams, proprio: Array, depth: Array) -> Array:
     return _apply(params, InternalModel.embed, proprio, depth)
 
 
+def _posterior_step(
+    params: InternalModelParams,
+    prev_state: ModelState,
+    prev_action: Array,
+    embedding: Array,
+    is_first: Array,
+    k_post: Array,
+) -> tuple[ModelState, ModelState, Array]:
+    """The recurrent part of a posterior step: reset, GRU, p^z sample, p^x. Returns the
+    posterior, the (reset) previous state the step started from and the posterior
+    log-probs (B, stoch, classes)."""
+    prev_state, prev_action = _reset(params, prev_state, prev_action, is_first)
+    h = _apply(params, InternalModel.step_deter, prev_state.h, prev_state.z, prev_state.x,
+               prev_action)
+    post_logp = _apply(params, InternalModel.posterior_logp, h, embedding)
+    post = ModelState(
+        h=h,
+        z=sample_straight_through(k_post, post_logp),
+        x=_apply(params, InternalModel.estimate_x, h, embedding),
+    )
+    return post, prev_state, post_logp
+
+
 def observe_step_embedded(
     params: InternalModelParams,
     prev_state: ModelState,
@@ -119,15 +150,10 @@ def observe_step_embedded(
 ) -> tuple[ModelState, ModelState, ObserveStats]:
     """:func:`observe_step` from a precomputed embedding ``e`` (B, E)."""
     k_prior, k_post = jax.random.split(key)
-    prev_state, prev_action = _reset(params, prev_state, prev_action, is_first)
-    prior, prior_logp = _prior(params, prev_state, prev_action,
-                               prior_noise(params, k_prior, prev_action.shape[:-1]))
-    post_logp = _apply(params, InternalModel.posterior_logp, prior.h, embedding)
-    post = ModelState(
-        h=prior.h,
-        z=sample_straight_through(k_post, post_logp),
-        x=_apply(params, InternalModel.estimate_x, prior.h, embedding),
-    )
+    post, prev_state, post_logp = _posterior_step(params, prev_state, prev_action, embedding,
+                                                  is_first, k_post)
+    prior, prior_logp = _prior_heads(params, post.h, prev_state.x,
+                                     prior_noise(params, k_prior, prev_action.shape[:-1]))
     return post, prior, ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
 
 
@@ -186,14 +212,22 @@ def observe_sequence(
         is_first = is_first.at[0].set(True)
     embeddings = embed(params, proprio, depth)  # one big batched encoder call
     keys = jax.random.split(key, t_len)
+    k_prior, k_post = jax.vmap(jax.random.split, out_axes=1)(keys)  # as observe_step splits
 
+    # Only the posterior is recurrent (h_t needs z_{t-1}, x_{t-1} of the posterior); the
+    # prior's heads d^z(h_t), d^x(h_t, x_{t-1}) feed nothing in the chain, so they run once
+    # on the whole (T, B) sequence after the scan: the sequential chain (forward and
+    # backward) keeps the GRU, p^z and p^x only. Same values as a loop of observe_step.
     def body(state: ModelState, inp: tuple[Array, ...]) -> tuple[ModelState, Any]:
         act, emb, first, k = inp
-        post, prior, stats = observe_step_embedded(params, state, act, emb, first, k)
-        return post, (post, prior, stats)
+        post, prev_state, post_logp = _posterior_step(params, state, act, emb, first, k)
+        return post, (post, prev_state.x, post_logp)
 
-    _, out = jax.lax.scan(body, start, (prev_action, embeddings, is_first, keys))
-    return out
+    _, (post, prev_x, post_logp) = jax.lax.scan(
+        body, start, (prev_action, embeddings, is_first, k_post))
+    gumbel = jax.vmap(lambda k: prior_noise(params, k, (batch,)))(k_prior)
+    prior, prior_logp = _prior_heads(params, post.h, prev_x, gumbel)
+    return post, prior, ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
 
 
 def imagine_step(params: InternalModelParams, state: ModelState, action: Array, key: Array

@@ -1,0 +1,158 @@
+"""Internal-model update: where the sequential chain goes, prior heads in the scan or after it.
+
+Why: on the H100 the 10 internal-model updates of a training iteration took 0.62 s of its
+0.96 s (session 3): each update runs a 64-step GRU chain forward and backward at batch 16,
+latency-bound. ``observe_sequence`` used to scan the whole observe step, so the prior's
+heads d^z(h) and d^x(h, x) and the prior's latent sample ran inside the chain although
+nothing in the recurrence reads them. It now scans only the posterior part and runs the
+prior's heads once on the whole (T, B) sequence. This script times one update
+(``viploco.model.train_step``, value and gradient, Adam) both ways in one process and counts
+the kernels per update in each compiled program.
+
+Rows (one per variant): ``kernels_per_update`` (kernel-launching HLO instructions, while
+bodies × trip counts: see ``planner_profile.hlo_census``), ``kernels_in_chain`` (the scan
+bodies' kernels per time step, forward + backward), ``ms_per_update`` (median of
+``--repeats`` after a warm-up), compile seconds. Variants: ``after_scan`` (the package's
+``observe_sequence``), ``in_scan`` (the previous form: a scan of ``observe_step_embedded``,
+rebuilt here from the package's public pieces, same values).
+
+Run: ``python experiments/bench/model_update_bench.py --out DIR`` (defaults: paper sizes,
+Go1's data sizes, batch 16 × 64 steps). Writes DIR/model_update.json and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from planner_profile import hlo_census  # noqa: E402
+
+from viploco import model as im  # noqa: E402
+from viploco.model import losses as model_losses  # noqa: E402
+from viploco.model import rssm  # noqa: E402
+
+GO1_DIMS = im.ModelDims(proprio=45, action=12, joints=12)
+"""Go1's data sizes (45-d proprioception, 12 joints, 64 x 64 depth)."""
+
+
+def observe_sequence_in_scan(params, prev_action, proprio, depth, is_first, key, start=None):
+    """The previous ``observe_sequence``: every part of the observe step inside the scan."""
+    t_len, batch = is_first.shape
+    if start is None:
+        start = rssm.initial_state(params, batch)
+        is_first = is_first.at[0].set(True)
+    embeddings = rssm.embed(params, proprio, depth)
+
+    def body(state, inp):
+        act, emb, first, k = inp
+        post, prior, stats = rssm.observe_step_embedded(params, state, act, emb, first, k)
+        return post, (post, prior, stats)
+
+    _, out = jax.lax.scan(body, start, (prev_action, embeddings, is_first,
+                                        jax.random.split(key, t_len)))
+    return out
+
+
+VARIANTS = {"after_scan": rssm.observe_sequence, "in_scan": observe_sequence_in_scan}
+
+
+def random_batch(key: jax.Array, dims: im.ModelDims, t_len: int, batch: int) -> im.ModelBatch:
+    ks = jax.random.split(key, 7)
+    n = (t_len, batch)
+    return im.ModelBatch(
+        proprio=jax.random.normal(ks[0], n + (dims.proprio,)),
+        depth=jax.random.uniform(ks[1], n + dims.depth_hw) - 0.5,
+        action=jax.random.normal(ks[2], n + (dims.action,)),
+        reward=jax.random.normal(ks[3], n),
+        value_target=jax.random.normal(ks[4], n),
+        com_state=0.1 * jax.random.normal(ks[5], n + (dims.com,)),
+        expert_action=jax.random.normal(ks[6], n + (dims.action,)),
+        is_first=jnp.zeros(n, bool).at[0].set(True),
+    )
+
+
+def chain_kernels(census: dict[str, Any], t_len: int) -> int:
+    """Kernels per time step of the scans that run T times (forward and backward)."""
+    return sum(sum(lp["kernels_in_body"].values()) for lp in census["while_loops"]
+               if lp["trip_count"] == t_len)
+
+
+def measure(variant: str, params, opt_state, batch, repeats: int) -> dict[str, Any]:
+    model_losses.observe_sequence = VARIANTS[variant]  # what model_loss calls
+    try:
+        # a fresh function per variant: jit's cache must not hand back the other's program
+        step = jax.jit(lambda *a: im.train_step(*a))
+        t0 = time.perf_counter()
+        compiled = step.lower(params, opt_state, batch, jax.random.PRNGKey(0)).compile()
+        compile_s = time.perf_counter() - t0
+        census = hlo_census(compiled.as_text())
+        out = compiled(params, opt_state, batch, jax.random.PRNGKey(0))
+        jax.block_until_ready(out)
+        times = []
+        for i in range(repeats):
+            t0 = time.perf_counter()
+            out = compiled(params, opt_state, batch, jax.random.PRNGKey(i + 1))
+            jax.block_until_ready(out)
+            times.append(time.perf_counter() - t0)
+    finally:
+        model_losses.observe_sequence = rssm.observe_sequence
+    t_len = batch.is_first.shape[0]
+    return {
+        "variant": variant,
+        "ms_per_update": 1e3 * statistics.median(times),
+        "ms_per_update_min": 1e3 * min(times),
+        "compile_s": compile_s,
+        "kernels_per_update": census.get("kernels_per_execution_implied"),
+        "kernels_in_chain": chain_kernels(census, t_len),
+        "loss": float(out[2]["model/loss"]),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--sequences", type=int, default=16, help="batch B of one update")
+    ap.add_argument("--seq-len", type=int, default=64, help="T, model steps per sequence")
+    ap.add_argument("--small", action="store_true", help="the small (CPU) model preset")
+    ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--variants", default="after_scan,in_scan")
+    ap.add_argument("--out", default=None, help="folder for model_update.json")
+    args = ap.parse_args()
+
+    cfg = im.small_model_config() if args.small else im.InternalModelConfig()
+    params = im.init_params(jax.random.PRNGKey(0), cfg, GO1_DIMS)
+    opt_state = im.make_optimizer(cfg).init(params)
+    batch = random_batch(jax.random.PRNGKey(1), GO1_DIMS, args.seq_len, args.sequences)
+    device = jax.devices()[0]
+    meta = {"device": getattr(device, "device_kind", str(device)), "backend": device.platform,
+            "jax": jax.__version__, "host": platform.node(), "argv": sys.argv,
+            "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+            "model": "small" if args.small else "paper", "sequences": args.sequences,
+            "seq_len": args.seq_len, "XLA_FLAGS": os.environ.get("XLA_FLAGS", "")}
+    print(f"model update, {meta['model']} sizes, {args.sequences} x {args.seq_len}, "
+          f"{meta['device']}")
+    print(f"{'variant':<12}{'ms/update':>11}{'kernels':>10}{'chain/step':>12}"
+          f"{'compile s':>11}{'loss':>11}")
+    rows = []
+    for v in args.variants.split(","):
+        r = measure(v, params, opt_state, batch, args.repeats)
+        rows.append(r)
+        print(f"{r['variant']:<12}{r['ms_per_update']:>11.2f}{r['kernels_per_update']:>10.0f}"
+              f"{r['kernels_in_chain']:>12d}{r['compile_s']:>11.1f}{r['loss']:>11.4f}",
+              flush=True)
+        if args.out:  # after every row, so a step stopped at its limit keeps what finished
+            os.makedirs(args.out, exist_ok=True)
+            with open(os.path.join(args.out, "model_update.json"), "w") as f:
+                json.dump({"meta": meta, "rows": rows}, f, indent=1)
+
+if __name__ == "__main__":
+    main()
