@@ -16,7 +16,9 @@ termination within the episode (timeout before the goal = failure).
 By default every (terrain, level) cell runs in ONE compiled rollout of terrains x levels x
 episodes parallel envs (paper preset: 6 x 10 x 20 = 1200); ``--no-batch-cells`` runs one
 compilation per terrain and one rollout of ``--episodes`` envs per level instead (less
-memory, e.g. for a large planner; same tiles and first states).
+memory, e.g. for a large planner; same tiles and first states). With several GPUs the
+parallel envs are split over all of them when their number is a multiple of the device count
+(1200 is, for 2, 3, 4, 5, 6 or 8 devices); otherwise the evaluation runs on one device and says so.
 """
 
 from __future__ import annotations
@@ -135,7 +137,13 @@ def resolve_terrains(name: str | None, smoke: bool) -> tuple[Any, ...]:
 
 
 def run(args: EvalArgs) -> Path:
-    from viploco.evaluation.evaluate import EvalConfig, evaluate, run_metadata, write_results
+    from viploco.evaluation.evaluate import (
+        EvalConfig,
+        eval_devices,
+        evaluate,
+        run_metadata,
+        write_results,
+    )
     from viploco.evaluation.plots import plot_com_prediction, plot_success_return
     from viploco.evaluation.policies import make_controller
     from viploco.robots.spec import load_spec
@@ -168,15 +176,19 @@ def run(args: EvalArgs) -> Path:
     # its carry): candidates x (deter + stoch) floats x ~8 for the GRU/head intermediates.
     # With score_after_rollout the H states of every candidate are kept as well.
     live = 8 + (2 * mppi.horizon if mppi.score_after_rollout else 0)
+    # per device: the parallel episodes are split over every device when they divide
+    devices = eval_devices(parallel)
     est_bytes = parallel * mppi.latent_samples * (mppi.num_samples + mppi.policy_samples + 2) \
-        * (bundle.cfg.model.deter + bundle.cfg.model.stoch_flat) * 4 * live
+        * (bundle.cfg.model.deter + bundle.cfg.model.stoch_flat) * 4 * live / devices
     if args.planner == "mppi" and est_bytes > 60e9:
         batch = (f"{len(terrains)} terrains x {len(levels)} levels x {episodes} episodes in one "
                  "rollout" if args.batch_cells else f"{episodes} episodes per rollout")
         fix = "pass --no-batch-cells (one level at a time), or lower" if args.batch_cells \
             else "lower"
-        raise ValueError(f"planner settings need about {est_bytes / 1e9:.0f} GB for {parallel} "
-                         f"parallel episodes ({batch}); {fix} --episodes or --mppi.num-samples")
+        per = f" on each of {devices} devices" if devices > 1 else ""
+        raise ValueError(f"planner settings need about {est_bytes / 1e9:.0f} GB{per} for "
+                         f"{parallel} parallel episodes ({batch}); {fix} --episodes or "
+                         "--mppi.num-samples")
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
 

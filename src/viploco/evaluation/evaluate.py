@@ -48,6 +48,7 @@ import io
 import json
 import os
 import platform
+import sys
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -57,6 +58,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm import tqdm
 
 from viploco.env.config import EnvConfig
@@ -67,6 +69,7 @@ from viploco.env.tile_terrain import TileTerrainHooks
 from viploco.evaluation.controller import PREDICTED_COM, Controller
 from viploco.terrain.tiles import Terrain, TerrainConfig, generate
 from viploco.terrain.types import NUM_LEVELS, TerrainType
+from viploco.training.distributed import ENV_AXIS, make_mesh
 
 RESULTS_FORMAT = "viploco-eval-results/1"
 """``format`` tag of results.json."""
@@ -391,12 +394,37 @@ def _slot(raw: dict[str, Any], r: int) -> dict[str, Any]:
     return out
 
 
+def eval_devices(batch: int) -> int:
+    """Devices an evaluation batch of ``batch`` parallel envs runs on: every device
+    (``jax.devices()``) when ``batch`` is a multiple of their number, else 1."""
+    n = jax.device_count()
+    return n if batch % n == 0 else 1
+
+
+def _batch_mesh(batch: int) -> Mesh | None:
+    """The 1-D mesh that splits the env batch over all devices, or None (one device, or a
+    batch that does not divide; then a notice says how to use them all)."""
+    n = jax.device_count()
+    if n == 1:
+        return None
+    if eval_devices(batch) == 1:
+        print(f"viploco: the evaluation runs on 1 of {n} devices: its {batch} parallel envs "
+              f"are not a multiple of {n} (choose --episodes so that terrains x levels x "
+              f"episodes is)", file=sys.stderr, flush=True)
+        return None
+    return make_mesh()
+
+
 class _Rollout:
     """What both runners share: ``max_steps`` policy steps of a batch of ``batch`` envs from
     given first states, as jitted ``lax.scan`` chunks of ``chunk`` steps (:func:`chunk_length`:
     one compilation, and a progress bar between chunks when stderr is a terminal; no host
     callbacks, so the compilation cache keeps the programs), the tally of their first
     episodes, and (with ``record``) qpos / done / predicted CoM of the envs ``record_index``.
+
+    With several devices the batch is split over all of them (``jax.sharding``: every leaf
+    of the rollout's carry with a leading env axis, the others replicated; each env's
+    physics and controller run on its device, and only the recorded envs cross devices).
 
     Runners of equal class, env object, controller, sizes and record flag are equal (hash and
     ``==``) and so share one compilation of the jitted programs (e.g. a second
@@ -412,6 +440,7 @@ class _Rollout:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
         self.record = record
         self.record_index = record_index
+        self.mesh = _batch_mesh(batch)
         self.chunk = chunk_length(self.max_steps)
         self.hooks = _tile_hooks(env)
         self.prediction_stride = (controller.prediction_stride
@@ -422,7 +451,7 @@ class _Rollout:
 
     def _identity(self) -> tuple[Any, ...]:
         return (type(self), id(self.env), self.controller, self.batch, self.max_steps,
-                self.record, self.record_index)
+                self.record, self.record_index, self.mesh)
 
     def __hash__(self) -> int:  # static argument of the shared jitted rollout
         return hash(self._identity())
@@ -430,6 +459,16 @@ class _Rollout:
     def __eq__(self, other: object) -> bool:
         return (isinstance(other, _Rollout) and other.env is self.env
                 and other._identity() == self._identity())
+
+    def _shard(self, tree: Any) -> Any:
+        """Inside ``jit``: pin leaves with a leading env axis (size ``batch``) to the split
+        over the devices and replicate the others (a no-op on one device)."""
+        if self.mesh is None:
+            return tree
+        split = NamedSharding(self.mesh, PartitionSpec(ENV_AXIS))
+        whole = NamedSharding(self.mesh, PartitionSpec())
+        return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(
+            x, split if x.ndim >= 1 and x.shape[0] == self.batch else whole), tree)
 
     def _first(self, *args: Any) -> tuple[EnvState, jax.Array, jax.Array]:
         """The traced first states (B envs) and the controller's init and loop keys."""
@@ -459,7 +498,7 @@ class _Rollout:
             idx = jnp.asarray(self.record_index, jnp.int32)
             head = {"qpos0": s0.data.qpos[idx],
                     "terrain": jax.tree.map(lambda x: x[idx], s0.info.terrain)}
-        return (s0, c0, tally0, k_loop), head
+        return self._shard((s0, c0, tally0, k_loop)), head
 
     def _chunk(self, carry: tuple[Any, ...], t0: jax.Array
                ) -> tuple[tuple[Any, ...], dict[str, jax.Array] | None]:
@@ -484,7 +523,8 @@ class _Rollout:
                     out[PREDICTED_COM] = info[PREDICTED_COM][idx]
             return (state, ctrl, tally, k), out
 
-        return jax.lax.scan(body, carry, t0 + jnp.arange(self.chunk))
+        carry, out = jax.lax.scan(body, self._shard(carry), t0 + jnp.arange(self.chunk))
+        return self._shard(carry), out
 
     def _run_all(self, *args: Any) -> tuple[EpisodeTally, dict[str, Any] | None]:
         """Roll the first states of ``args`` out for ``max_steps`` policy steps, ``chunk`` at a
