@@ -408,11 +408,16 @@ def _batch_mesh(batch: int) -> Mesh | None:
     if n == 1:
         return None
     if eval_devices(batch) == 1:
-        print(f"viploco: the evaluation runs on 1 of {n} devices: its {batch} parallel envs "
-              f"are not a multiple of {n} (choose --episodes so that terrains x levels x "
-              f"episodes is)", file=sys.stderr, flush=True)
+        _one_device_notice(batch, n)
         return None
     return make_mesh()
+
+
+@functools.cache  # once per batch size and device count (one runner per terrain type)
+def _one_device_notice(batch: int, devices: int) -> None:
+    print(f"viploco: the evaluation runs on 1 of {devices} devices: its {batch} parallel envs "
+          f"are not a multiple of {devices} (choose --episodes so that terrains x levels x "
+          f"episodes is)", file=sys.stderr, flush=True)
 
 
 class _Rollout:

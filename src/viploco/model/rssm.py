@@ -98,8 +98,8 @@ def _prior(params: InternalModelParams, state: ModelState, action: Array, gumbel
 def _prior_heads(params: InternalModelParams, h: Array, x_prev: Array, gumbel: Array
                  ) -> tuple[ModelState, Array]:
     """The prior's outputs given its GRU state: d^z(h) sampled with ``gumbel`` and
-    d^x(h, x_prev). Leaves (..., ...): any leading axes (one step's batch, or a whole
-    sequence's (T, B) at once in :func:`observe_sequence`)."""
+    d^x(h, x_prev). Any leading axes: one step's (B,), or a whole sequence's (T, B) at once
+    in :func:`observe_sequence`."""
     logp = _apply(params, InternalModel.prior_logp, h)
     x = _apply(params, InternalModel.dynamics_x, h, x_prev)
     return ModelState(h=h, z=sample_straight_through_gumbel(gumbel, logp), x=x), logp
