@@ -35,11 +35,11 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from planner_profile import hlo_census  # noqa: E402
+from planner_profile import hlo_census
 
-from viploco import model as im  # noqa: E402
-from viploco.model import losses as model_losses  # noqa: E402
-from viploco.model import rssm  # noqa: E402
+from viploco import model as im
+from viploco.model import losses as model_losses
+from viploco.model import rssm
 
 GO1_DIMS = im.ModelDims(proprio=45, action=12, joints=12)
 """Go1's data sizes (45-d proprioception, 12 joints, 64 x 64 depth)."""

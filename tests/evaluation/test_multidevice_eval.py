@@ -74,6 +74,6 @@ def test_evaluation_runs_sharded_over_two_devices():
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
                JAX_PLATFORMS="cpu")
     out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True,
-                         text=True, timeout=1500)
+                         text=True, timeout=1500, check=False)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "OK" in out.stdout, out.stdout[-2000:]
