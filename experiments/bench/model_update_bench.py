@@ -17,12 +17,14 @@ bodies' kernels per time step, forward + backward), ``ms_per_update`` (median of
 rebuilt here from the package's public pieces, same values).
 
 Run: ``python experiments/bench/model_update_bench.py --out DIR`` (defaults: paper sizes,
-Go1's data sizes, batch 16 × 64 steps). Writes DIR/model_update.json and prints a table.
+the data sizes of ``--robot`` (Go1), batch 16 × 64 steps). Writes DIR/model_update.json and
+prints a table.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -38,11 +40,9 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from planner_profile import hlo_census
 
 from viploco import model as im
+from viploco.bench.planner_bench import fresh_model
 from viploco.model import losses as model_losses
 from viploco.model import rssm
-
-GO1_DIMS = im.ModelDims(proprio=45, action=12, joints=12)
-"""Go1's data sizes (45-d proprioception, 12 joints, 64 x 64 depth)."""
 
 
 def observe_sequence_in_scan(params, prev_action, proprio, depth, is_first, key, start=None):
@@ -120,6 +120,7 @@ def measure(variant: str, params, opt_state, batch, repeats: int) -> dict[str, A
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--robot", default="go1", help="whose data sizes (proprio, joints, depth)")
     ap.add_argument("--sequences", type=int, default=16, help="batch B of one update")
     ap.add_argument("--seq-len", type=int, default=64, help="T, model steps per sequence")
     ap.add_argument("--small", action="store_true", help="the small (CPU) model preset")
@@ -129,13 +130,14 @@ def main() -> None:
     args = ap.parse_args()
 
     cfg = im.small_model_config() if args.small else im.InternalModelConfig()
-    params = im.init_params(jax.random.PRNGKey(0), cfg, GO1_DIMS)
+    _, dims, params = fresh_model(args.robot, cfg, jax.random.PRNGKey(0))
     opt_state = im.make_optimizer(cfg).init(params)
-    batch = random_batch(jax.random.PRNGKey(1), GO1_DIMS, args.seq_len, args.sequences)
+    batch = random_batch(jax.random.PRNGKey(1), dims, args.seq_len, args.sequences)
     device = jax.devices()[0]
     meta = {"device": getattr(device, "device_kind", str(device)), "backend": device.platform,
             "jax": jax.__version__, "host": platform.node(), "argv": sys.argv,
             "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+            "robot": args.robot, "dims": dataclasses.asdict(dims),
             "model": "small" if args.small else "paper", "sequences": args.sequences,
             "seq_len": args.seq_len, "XLA_FLAGS": os.environ.get("XLA_FLAGS", "")}
     print(f"model update, {meta['model']} sizes, {args.sequences} x {args.seq_len}, "
