@@ -4,12 +4,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from viploco.training.networks import ObsDims, PolicyObs, init_actor_critic
+from viploco.training.networks import ObsDims, PolicyObs
 
 DIMS = ObsDims(proprio=10, privileged=7, action=3, model_feature=20)
-
-# One compiled initialiser per (config, dims), shared by all tests (compiles dominate on CPU).
-init_jit = jax.jit(init_actor_critic, static_argnums=(1, 2))
 
 
 def make_obs(seed: int, batch: int, dims: ObsDims = DIMS) -> PolicyObs:

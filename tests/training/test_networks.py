@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from policy_obs_helpers import DIMS, init_jit, make_obs
+from policy_obs_helpers import DIMS, make_obs
 
 from viploco.training.networks import (
     NetworkConfig,
@@ -32,7 +32,7 @@ B = 4
 
 @pytest.fixture(scope="module")
 def params():
-    return init_jit(jax.random.PRNGKey(0), small_network_config(), DIMS)
+    return init_actor_critic(jax.random.PRNGKey(0), small_network_config(), DIMS)
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +135,7 @@ def test_critic_has_its_own_model_feature_mlp(params, obs):
 def test_blind_config_ignores_model_feature():
     dims = ObsDims(proprio=10, privileged=7, action=3, model_feature=0)
     cfg = dataclasses.replace(small_network_config(use_model_feature=False), init_std=0.5)
-    p = init_jit(jax.random.PRNGKey(0), cfg, dims)
+    p = init_actor_critic(jax.random.PRNGKey(0), cfg, dims)
     assert p.actor_model_feature is None and p.critic_model_feature is None
     np.testing.assert_allclose(np.asarray(p.actor["params"]["log_std"]), math.log(0.5), rtol=1e-6)
     o = make_obs(1, B, dims)
@@ -164,9 +164,9 @@ def test_full_size_layers():
 
 
 def test_init_deterministic_per_seed():
-    a = init_jit(jax.random.PRNGKey(3), small_network_config(), DIMS)
-    b = init_jit(jax.random.PRNGKey(3), small_network_config(), DIMS)
-    c = init_jit(jax.random.PRNGKey(4), small_network_config(), DIMS)
+    a = init_actor_critic(jax.random.PRNGKey(3), small_network_config(), DIMS)
+    b = init_actor_critic(jax.random.PRNGKey(3), small_network_config(), DIMS)
+    c = init_actor_critic(jax.random.PRNGKey(4), small_network_config(), DIMS)
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     assert not np.allclose(a.critic["params"]["MLP_0"]["Dense_0"]["kernel"],

@@ -9,13 +9,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from policy_obs_helpers import DIMS, init_jit, make_obs
+from policy_obs_helpers import DIMS, make_obs
 
 from viploco.training.networks import (
     PolicyObs,
     actor_dist,
     critic_value,
     estimated_velocity,
+    init_actor_critic,
     small_network_config,
 )
 from viploco.training.ppo import (
@@ -32,7 +33,7 @@ from viploco.training.ppo import (
 
 @pytest.fixture(scope="module")
 def params():
-    return init_jit(jax.random.PRNGKey(0), small_network_config(), DIMS)
+    return init_actor_critic(jax.random.PRNGKey(0), small_network_config(), DIMS)
 
 
 # ----------------------------------------------------------------------------- GAE
