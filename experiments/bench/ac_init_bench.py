@@ -11,13 +11,11 @@ Run: ``python experiments/bench/ac_init_bench.py --out DIR``; writes DIR/ac_init
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
-import time
+from pathlib import Path
 
 CHILD = """
 import sys, time
@@ -56,19 +54,11 @@ def main() -> None:
                     leaves[mode] = [z[k] for k in z.files]
             same = all(np.array_equal(a, b) for a, b in zip(*leaves.values(), strict=True))
             rows[-1]["bitwise_equal_to_eager"] = same
-    from importlib.metadata import version
+    from viploco.bench.common import print_table, run_metadata, write_json
 
-    meta = {"device": "cpu", "jax": version("jax"), "cpu_count": os.cpu_count(), "host": platform.node(), "argv": sys.argv,
-            "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}
-    print(f"{'networks':<9}{'mode':<7}{'cold s':>8}")
-    for r in rows:
-        print(f"{r['networks']:<9}{r['mode']:<7}{r['cold_s']:>8.1f}"
-              + (f"  bitwise equal: {r['bitwise_equal_to_eager']}" if r["mode"] == "jit" else ""))
-    if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        with open(os.path.join(args.out, "ac_init.json"), "w") as f:
-            json.dump({"meta": meta, "rows": rows}, f, indent=1)
-
+    meta = {**run_metadata(), "device": "cpu", "cpu_count": os.cpu_count(), "argv": sys.argv}
+    print_table(rows, ["networks", "mode", "cold_s", "bitwise_equal_to_eager"])
+    write_json(rows, Path(args.out) / "ac_init.json" if args.out else None, meta)
 
 if __name__ == "__main__":
     main()

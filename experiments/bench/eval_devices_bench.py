@@ -14,15 +14,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import os
-import platform
 import sys
 import time
+from pathlib import Path
 
-import jax
 import numpy as np
 
+from viploco.bench.common import device_name, print_table, run_metadata, write_json
 from viploco.env.config import EnvConfig, RandomizationConfig
 from viploco.env.factory import build_env
 from viploco.evaluation.controller import scripted_controller
@@ -59,21 +58,11 @@ def main() -> None:
         rows.append({"mode": name, "devices": devices, "envs": runner.batch,
                      "steps": runner.max_steps, "s_per_rollout": s})
     rows[0]["speedup_vs_one_device"] = rows[1]["s_per_rollout"] / rows[0]["s_per_rollout"]
-    dev = jax.devices()[0]
-    meta = {"device": getattr(dev, "device_kind", str(dev)), "device_count": jax.device_count(),
-            "cpu_count": os.cpu_count(), "jax": jax.__version__, "host": platform.node(),
-            "argv": sys.argv, "XLA_FLAGS": os.environ.get("XLA_FLAGS", ""),
-            "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}
-    print(f"evaluation rollout, go1 climb, {meta['device']} x {meta['device_count']}")
-    print(f"{'mode':<13}{'devices':>8}{'envs':>6}{'steps':>7}{'s/rollout':>11}")
-    for r in rows:
-        print(f"{r['mode']:<13}{r['devices']:>8}{r['envs']:>6}{r['steps']:>7}"
-              f"{r['s_per_rollout']:>11.3f}")
-    if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        with open(os.path.join(args.out, "eval_devices.json"), "w") as f:
-            json.dump({"meta": meta, "rows": rows}, f, indent=1)
-
+    meta = {**run_metadata(), "device": device_name(), "cpu_count": os.cpu_count(),
+            "argv": sys.argv, "XLA_FLAGS": os.environ.get("XLA_FLAGS", "")}
+    print(f"evaluation rollout, go1 climb, {meta['device']} x {meta['num_devices']}")
+    print_table(rows, ["mode", "devices", "envs", "steps", "s_per_rollout"])
+    write_json(rows, Path(args.out) / "eval_devices.json" if args.out else None, meta)
 
 if __name__ == "__main__":
     main()

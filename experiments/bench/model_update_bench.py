@@ -25,12 +25,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
-import platform
 import statistics
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -40,6 +39,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from planner_profile import hlo_census
 
 from viploco import model as im
+from viploco.bench.common import device_name, print_table, run_metadata, write_json
 from viploco.bench.planner_bench import fresh_model
 from viploco.model import losses as model_losses
 from viploco.model import rssm
@@ -133,28 +133,20 @@ def main() -> None:
     _, dims, params = fresh_model(args.robot, cfg, jax.random.PRNGKey(0))
     opt_state = im.make_optimizer(cfg).init(params)
     batch = random_batch(jax.random.PRNGKey(1), dims, args.seq_len, args.sequences)
-    device = jax.devices()[0]
-    meta = {"device": getattr(device, "device_kind", str(device)), "backend": device.platform,
-            "jax": jax.__version__, "host": platform.node(), "argv": sys.argv,
-            "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+    meta = {**run_metadata(), "device": device_name(), "argv": sys.argv,
             "robot": args.robot, "dims": dataclasses.asdict(dims),
             "model": "small" if args.small else "paper", "sequences": args.sequences,
             "seq_len": args.seq_len, "XLA_FLAGS": os.environ.get("XLA_FLAGS", "")}
     print(f"model update, {meta['model']} sizes, {args.sequences} x {args.seq_len}, "
           f"{meta['device']}")
-    print(f"{'variant':<12}{'ms/update':>11}{'kernels':>10}{'chain/step':>12}"
-          f"{'compile s':>11}{'loss':>11}")
+    out = Path(args.out) / "model_update.json" if args.out else None
     rows = []
     for v in args.variants.split(","):
-        r = measure(v, params, opt_state, batch, args.repeats)
-        rows.append(r)
-        print(f"{r['variant']:<12}{r['ms_per_update']:>11.2f}{r['kernels_per_update']:>10.0f}"
-              f"{r['kernels_in_chain']:>12d}{r['compile_s']:>11.1f}{r['loss']:>11.4f}",
-              flush=True)
-        if args.out:  # after every row, so a step stopped at its limit keeps what finished
-            os.makedirs(args.out, exist_ok=True)
-            with open(os.path.join(args.out, "model_update.json"), "w") as f:
-                json.dump({"meta": meta, "rows": rows}, f, indent=1)
+        rows.append(measure(v, params, opt_state, batch, args.repeats))
+        # after every row, so a step stopped at its limit keeps what finished
+        write_json(rows, out, meta)
+    print_table(rows, ["variant", "ms_per_update", "kernels_per_update", "kernels_in_chain",
+                       "compile_s", "loss"])
 
 if __name__ == "__main__":
     main()

@@ -252,8 +252,8 @@ def init_actor_critic(key: Array, cfg: NetworkConfig, dims: ObsDims) -> ActorCri
 
 @functools.partial(jax.jit, static_argnums=(1, 2))  # one compile per (cfg, dims), cached
 def _init_actor_critic(key: Array, cfg: NetworkConfig, dims: ObsDims) -> ActorCriticParams:
-    # Jitted: run op by op, flax's initialisers dispatch ~100 small ops (10.3 s cold on a
-    # 2-core CPU for the smoke networks, 4.7 s jitted: experiments/bench/ac_init_bench.py);
+    # Jitted: run op by op, flax's initialisers dispatch ~100 small ops (10.5 s cold on a
+    # 2-core CPU for the smoke networks, 6.1 s jitted: experiments/bench/ac_init_bench.py);
     # the values are bitwise the same.
     k_hist, k_actor, k_critic, k_amf, k_cmf = jax.random.split(key, 5)
     history = jnp.zeros((1, dims.history_len, dims.proprio))
