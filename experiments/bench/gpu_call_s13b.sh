@@ -7,7 +7,7 @@
 # (carry .whl). Fetch $OUT/results.tar and $OUT/log.txt.
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
-run 120 python3 experiments/bench/model_update_bench.py --repeats 20 --out $OUT/bench/model_update
+run 120 python3 experiments/bench/model_update_bench.py --variants after_scan,in_scan --repeats 10 --out $OUT/bench/model_update
 run 95 python3 experiments/bench/planner_profile.py --robot go1 --calls 10 --variants default,after --out $OUT/bench/profile
 XLA_FLAGS="$CMDBUF" run 60 python3 experiments/bench/planner_profile.py --robot go1 --calls 10 \
   --variants default --out $OUT/bench/profile_cmdbuf

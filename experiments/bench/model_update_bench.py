@@ -13,8 +13,10 @@ Rows (one per variant): ``kernels_per_update`` (kernel-launching HLO instruction
 bodies × trip counts: see ``planner_profile.hlo_census``), ``kernels_in_chain`` (the scan
 bodies' kernels per time step, forward + backward), ``ms_per_update`` (median of
 ``--repeats`` after a warm-up), compile seconds. Variants: ``after_scan`` (the package's
-``observe_sequence``), ``in_scan`` (the previous form: a scan of ``observe_step_embedded``,
-rebuilt here from the package's public pieces, same values).
+``observe_sequence``: prior heads after the scan, the posterior's Gumbel noise drawn for all
+steps before it), ``in_scan`` (the first form: a scan of ``observe_step_embedded``, rebuilt
+here from the package's public pieces, same values), ``noise_in_chain`` (session 13's form:
+prior heads after the scan, posterior noise drawn inside each step).
 
 Run: ``python experiments/bench/model_update_bench.py --out DIR`` (defaults: paper sizes,
 the data sizes of ``--robot`` (Go1), batch 16 × 64 steps). Writes DIR/model_update.json and
@@ -63,7 +65,32 @@ def observe_sequence_in_scan(params, prev_action, proprio, depth, is_first, key,
     return out
 
 
-VARIANTS = {"after_scan": rssm.observe_sequence, "in_scan": observe_sequence_in_scan}
+def observe_sequence_noise_in_chain(params, prev_action, proprio, depth, is_first, key,
+                                    start=None):
+    """Session 13's ``observe_sequence``: prior heads after the scan, but the posterior's
+    Gumbel noise drawn inside each step of the chain (same keys, same values)."""
+    t_len, batch = is_first.shape
+    if start is None:
+        start = rssm.initial_state(params, batch)
+        is_first = is_first.at[0].set(True)
+    embeddings = rssm.embed(params, proprio, depth)
+    k_prior, k_post = jax.vmap(jax.random.split, out_axes=1)(jax.random.split(key, t_len))
+
+    def body(state, inp):
+        act, emb, first, k = inp
+        post, prev_state, post_logp = rssm._posterior_step(
+            params, state, act, emb, first, rssm.prior_noise(params, k, (batch,)))
+        return post, (post, prev_state.x, post_logp)
+
+    _, (post, prev_x, post_logp) = jax.lax.scan(
+        body, start, (prev_action, embeddings, is_first, k_post))
+    gumbel = jax.vmap(lambda k: rssm.prior_noise(params, k, (batch,)))(k_prior)
+    prior, prior_logp = rssm._prior_heads(params, post.h, prev_x, gumbel)
+    return post, prior, im.ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
+
+
+VARIANTS = {"after_scan": rssm.observe_sequence, "in_scan": observe_sequence_in_scan,
+            "noise_in_chain": observe_sequence_noise_in_chain}
 
 
 def random_batch(key: jax.Array, dims: im.ModelDims, t_len: int, batch: int) -> im.ModelBatch:
@@ -125,7 +152,7 @@ def main() -> None:
     ap.add_argument("--seq-len", type=int, default=64, help="T, model steps per sequence")
     ap.add_argument("--small", action="store_true", help="the small (CPU) model preset")
     ap.add_argument("--repeats", type=int, default=10)
-    ap.add_argument("--variants", default="after_scan,in_scan")
+    ap.add_argument("--variants", default="after_scan,in_scan,noise_in_chain")
     ap.add_argument("--out", default=None, help="folder for model_update.json")
     args = ap.parse_args()
 

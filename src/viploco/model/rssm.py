@@ -24,7 +24,6 @@ from viploco.model.config import InternalModelConfig, ModelDims
 from viploco.model.latent import (
     gumbel_noise,
     mode_onehot,
-    sample_straight_through,
     sample_straight_through_gumbel,
     symlog,
 )
@@ -108,7 +107,8 @@ def _prior_heads(params: InternalModelParams, h: Array, x_prev: Array, gumbel: A
 def prior_noise(params: InternalModelParams, key: Array, batch_shape: tuple[int, ...]
                 ) -> Array:
     """(*batch_shape, stoch, classes) Gumbel noise: all the randomness of one prior step
-    (:func:`imagine_step` with ``key`` equals :func:`imagine_step_from_noise` with this)."""
+    (:func:`imagine_step` with ``key`` equals :func:`imagine_step_from_noise` with this).
+    The posterior's latent sample draws its noise the same way from its own key."""
     return gumbel_noise(key, (*batch_shape, params.cfg.stoch, params.cfg.classes))
 
 
@@ -123,18 +123,19 @@ def _posterior_step(
     prev_action: Array,
     embedding: Array,
     is_first: Array,
-    k_post: Array,
+    post_gumbel: Array,
 ) -> tuple[ModelState, ModelState, Array]:
-    """The recurrent part of a posterior step: reset, GRU, p^z sample, p^x. Returns the
-    posterior, the (reset) previous state the step started from and the posterior
-    log-probs (B, stoch, classes)."""
+    """The recurrent part of a posterior step: reset, GRU, p^z sampled with the Gumbel
+    noise ``post_gumbel`` (B, stoch, classes) (:func:`prior_noise` of the step's posterior
+    key), p^x. Returns the posterior, the (reset) previous state the step started from and
+    the posterior log-probs (B, stoch, classes)."""
     prev_state, prev_action = _reset(params, prev_state, prev_action, is_first)
     h = _apply(params, InternalModel.step_deter, prev_state.h, prev_state.z, prev_state.x,
                prev_action)
     post_logp = _apply(params, InternalModel.posterior_logp, h, embedding)
     post = ModelState(
         h=h,
-        z=sample_straight_through(k_post, post_logp),
+        z=sample_straight_through_gumbel(post_gumbel, post_logp),
         x=_apply(params, InternalModel.estimate_x, h, embedding),
     )
     return post, prev_state, post_logp
@@ -150,10 +151,11 @@ def observe_step_embedded(
 ) -> tuple[ModelState, ModelState, ObserveStats]:
     """:func:`observe_step` from a precomputed embedding ``e`` (B, E)."""
     k_prior, k_post = jax.random.split(key)
+    batch_shape = prev_action.shape[:-1]
     post, prev_state, post_logp = _posterior_step(params, prev_state, prev_action, embedding,
-                                                  is_first, k_post)
+                                                  is_first, prior_noise(params, k_post, batch_shape))
     prior, prior_logp = _prior_heads(params, post.h, prev_state.x,
-                                     prior_noise(params, k_prior, prev_action.shape[:-1]))
+                                     prior_noise(params, k_prior, batch_shape))
     return post, prior, ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
 
 
@@ -217,16 +219,18 @@ def observe_sequence(
     # Only the posterior is recurrent (h_t needs z_{t-1}, x_{t-1} of the posterior); the
     # prior's heads d^z(h_t), d^x(h_t, x_{t-1}) feed nothing in the chain, so they run once
     # on the whole (T, B) sequence after the scan: the sequential chain (forward and
-    # backward) keeps the GRU, p^z and p^x only. Same values as a loop of observe_step.
+    # backward) keeps the GRU, p^z and p^x only. The posterior's Gumbel noise depends only
+    # on the step keys, so it is drawn for all T before the scan too (no generator in the
+    # chain). Same values as a loop of observe_step.
+    noise = jax.vmap(lambda k: prior_noise(params, k, (batch,)))
     def body(state: ModelState, inp: tuple[Array, ...]) -> tuple[ModelState, Any]:
-        act, emb, first, k = inp
-        post, prev_state, post_logp = _posterior_step(params, state, act, emb, first, k)
+        act, emb, first, gumbel = inp
+        post, prev_state, post_logp = _posterior_step(params, state, act, emb, first, gumbel)
         return post, (post, prev_state.x, post_logp)
 
     _, (post, prev_x, post_logp) = jax.lax.scan(
-        body, start, (prev_action, embeddings, is_first, k_post))
-    gumbel = jax.vmap(lambda k: prior_noise(params, k, (batch,)))(k_prior)
-    prior, prior_logp = _prior_heads(params, post.h, prev_x, gumbel)
+        body, start, (prev_action, embeddings, is_first, noise(k_post)))
+    prior, prior_logp = _prior_heads(params, post.h, prev_x, noise(k_prior))
     return post, prior, ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
 
 
