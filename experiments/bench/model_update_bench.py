@@ -16,7 +16,9 @@ bodies' kernels per time step, forward + backward), ``ms_per_update`` (median of
 ``observe_sequence``: prior heads after the scan, the posterior's Gumbel noise drawn for all
 steps before it), ``in_scan`` (the first form: a scan of ``observe_step_embedded``, rebuilt
 here from the package's public pieces, same values), ``noise_in_chain`` (session 13's form:
-prior heads after the scan, posterior noise drawn inside each step).
+prior heads after the scan, posterior noise drawn inside each step), ``remat_dots`` (the
+package's form with the scan body rematerialised, only matmul outputs saved: fewer residual
+stores in the forward chain, more recomputation in the backward one).
 
 Run: ``python experiments/bench/model_update_bench.py --out DIR`` (defaults: paper sizes,
 the data sizes of ``--robot`` (Go1), batch 16 × 64 steps). Writes DIR/model_update.json and
@@ -27,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import os
 import statistics
 import sys
@@ -89,8 +92,35 @@ def observe_sequence_noise_in_chain(params, prev_action, proprio, depth, is_firs
     return post, prior, im.ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
 
 
+def observe_sequence_remat_dots(params, prev_action, proprio, depth, is_first, key, start=None):
+    """The package's ``observe_sequence`` with the scan body under ``jax.checkpoint`` saving
+    only matmul outputs: the forward chain stores far fewer residuals (on CPU its scan body
+    falls from 137 to 64 fusions, mostly dynamic-update-slices of saved values) and the
+    backward chain recomputes the elementwise work (78 -> 143 fusions on CPU)."""
+    t_len, batch = is_first.shape
+    if start is None:
+        start = rssm.initial_state(params, batch)
+        is_first = is_first.at[0].set(True)
+    embeddings = rssm.embed(params, proprio, depth)
+    k_prior, k_post = jax.vmap(jax.random.split, out_axes=1)(jax.random.split(key, t_len))
+    noise = jax.vmap(lambda k: rssm.prior_noise(params, k, (batch,)))
+
+    @functools.partial(jax.checkpoint, policy=jax.checkpoint_policies.dots_saveable)
+    def body(state, inp):
+        act, emb, first, gumbel = inp
+        post, prev_state, post_logp = rssm._posterior_step(params, state, act, emb, first,
+                                                           gumbel)
+        return post, (post, prev_state.x, post_logp)
+
+    _, (post, prev_x, post_logp) = jax.lax.scan(
+        body, start, (prev_action, embeddings, is_first, noise(k_post)))
+    prior, prior_logp = rssm._prior_heads(params, post.h, prev_x, noise(k_prior))
+    return post, prior, im.ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
+
+
 VARIANTS = {"after_scan": rssm.observe_sequence, "in_scan": observe_sequence_in_scan,
-            "noise_in_chain": observe_sequence_noise_in_chain}
+            "noise_in_chain": observe_sequence_noise_in_chain,
+            "remat_dots": observe_sequence_remat_dots}
 
 
 def random_batch(key: jax.Array, dims: im.ModelDims, t_len: int, batch: int) -> im.ModelBatch:
@@ -152,7 +182,7 @@ def main() -> None:
     ap.add_argument("--seq-len", type=int, default=64, help="T, model steps per sequence")
     ap.add_argument("--small", action="store_true", help="the small (CPU) model preset")
     ap.add_argument("--repeats", type=int, default=10)
-    ap.add_argument("--variants", default="after_scan,in_scan,noise_in_chain")
+    ap.add_argument("--variants", default="after_scan,in_scan,noise_in_chain,remat_dots")
     ap.add_argument("--out", default=None, help="folder for model_update.json")
     args = ap.parse_args()
 
