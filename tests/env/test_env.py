@@ -128,3 +128,28 @@ def test_terrain_names_parse_and_flat_means_the_floor():
         parse_terrain("flat")
     with pytest.raises(ValueError, match="unknown terrain 'lava'"):
         parse_terrain("lava")
+
+
+def test_diverged_physics_ends_the_episode_with_zero_reward():
+    """A blown-up simulation must end its episode with reward 0 and no distance credited.
+    Here Cassie's left hip flexion is kicked to 1.5e3 rad/s: without the guard the state
+    stays finite, the episode goes on and the step's reward is about -7e20 (squared
+    accelerations), which overflowed PPO's value loss in a CPU training run (iteration 4383).
+    Cassie, because Go1's only-positive-rewards clipping hides such penalties."""
+    env = LocomotionEnv(EnvConfig(randomization=RandomizationConfig(enabled=False)),
+                        load_spec("cassie"))
+    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(3), 2))
+    joint = env.c.qvel_joint[2]
+    s = s.replace(data=s.data.replace(qvel=s.data.qvel.at[1, joint].set(1.5e3)))
+    s1 = jax.jit(jax.vmap(env.step, in_axes=(0, 0, None)))(
+        s, jnp.zeros((2, env.action_size)), False)
+    m = {k: np.asarray(v) for k, v in s1.metrics.items()}
+    assert m["episode/diverged"].tolist() == [0.0, 1.0]
+    assert np.asarray(s1.terminated).tolist() == [False, True]
+    assert float(s1.reward[1]) == 0.0 and np.isfinite(float(s1.reward[0]))
+    assert m["episode/distance"][1] == 0.0 and m["episode/return"][1] == 0.0
+    for name, v in m.items():
+        if name.startswith("reward/"):
+            assert v[1] == 0.0, name
+    # the state it continues from is a fresh, finite episode
+    assert np.all(np.isfinite(np.asarray(s1.data.qvel))) and int(s1.info.step[1]) == 0

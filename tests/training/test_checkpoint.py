@@ -118,6 +118,22 @@ def test_resume_with_other_robot_is_refused_and_writes_nothing(tmp_path):
     assert _snapshot(out) == before
 
 
+def test_resume_of_a_run_saved_by_an_older_version_says_so(tmp_path):
+    """A key the saved config lacks (a field added to the code since) is refused like any
+    difference, but the message must not tell the user to drop flags they never passed."""
+    out = tmp_path / "run"
+    prepare_run_dir(out, CONFIG, resume=False)
+    before = _snapshot(out)
+    new = _with(CONFIG, "env.termination_max_speed", 1000.0)
+    with pytest.raises(ResumeMismatchError) as info:
+        prepare_run_dir(out, new, resume=True, allowed_to_differ=ALLOWED)
+    msg = str(info.value)
+    assert "env.termination_max_speed: (absent) -> 1000.0" in msg
+    assert "older viploco" in msg and "start a new --out" in msg
+    assert "drop the flags" not in msg
+    assert _snapshot(out) == before
+
+
 def test_resume_allows_listed_keys(tmp_path):
     out = tmp_path / "run"
     prepare_run_dir(out, CONFIG, resume=False)

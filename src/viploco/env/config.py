@@ -78,6 +78,12 @@ class TerminationConfig:
     lag_velocity: float = 1.5
     """At level > 3, v_x lagging the command by more than this ends the episode [m/s]."""
     lag_min_level: int = 4
+    max_speed: float = 1000.0
+    """Any generalised velocity (base m/s and rad/s, joint rad/s) above this in magnitude, or
+    a non-finite state, means the physics diverged (MJX has no MuJoCo-style bad-qacc reset):
+    the episode ends, that step's reward is 0 and the curriculum credits no distance. Far
+    above any real motion of the three robots (joint limits 15-40 rad/s) and far below the
+    magnitudes at which float32 rewards overflow."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -244,10 +244,14 @@ class LocomotionEnv:
         level = self.terrain.level(info.terrain)
         lagging = ((command[0] > 0) & (lin_vel[0] - command[0] < -t.lag_velocity)) | (
             (command[0] < 0) & (lin_vel[0] - command[0] > t.lag_velocity))
+        # a blown-up simulation (non-finite qpos, absurd or NaN qvel) ends the episode; its
+        # reward terms (squared accelerations of ~1e9 m/s and more) would otherwise reach the
+        # returns as ~1e20 and overflow the value loss
+        diverged = ~(jnp.all(jnp.isfinite(qpos)) & jnp.all(jnp.abs(qvel) < t.max_speed))
         terminated = (term_contact | (gravity[2] > 0)
                       | (qvel[2] < t.min_vertical_velocity)
                       | (lagging & (level >= t.lag_min_level))
-                      | ~jnp.all(jnp.isfinite(qpos)))
+                      | diverged)
         truncated = (step_no >= self.episode_steps) & ~terminated
         done = terminated | truncated
 
@@ -265,7 +269,8 @@ class LocomotionEnv:
             cheat_active=self.terrain.cheat_active(info.terrain),
             terminated=terminated, dt=self.dt)
         reward, terms = compute_reward(ctx, s.reward_scales, cfg.rewards, s.only_positive_rewards)
-        reward = jnp.where(jnp.isfinite(reward), reward, 0.0)
+        reward = jnp.where(jnp.isfinite(reward) & ~diverged, reward, 0.0)
+        terms = {k: jnp.where(diverged, 0.0, v) for k, v in terms.items()}
 
         # --- pushes (applied to the next step's initial velocity)
         push = r.enabled & ((step_no % self.push_steps) == 0)
@@ -276,7 +281,7 @@ class LocomotionEnv:
             key=key, step=step_no, command=command, last_action=action, last_qvel=qd,
             feet_air_time=air_time * ~contact_filt, last_contact=contact,
             episode_return=info.episode_return + reward)
-        walked = jnp.linalg.norm(qpos[0:2] - info.origin[0:2])
+        walked = jnp.where(diverged, 0.0, jnp.linalg.norm(qpos[0:2] - info.origin[0:2]))
         metrics = dict(self._zero_metrics())
         metrics.update(terms)
         metrics.update({
@@ -285,6 +290,7 @@ class LocomotionEnv:
             "episode/distance": jnp.where(done, walked, 0.0),
             "episode/done": done.astype(jnp.float32),
             "episode/terminated": terminated.astype(jnp.float32),
+            "episode/diverged": diverged.astype(jnp.float32),
         })
 
         # --- auto-reset: a finished episode continues as a fresh one (curriculum updated).
@@ -382,7 +388,7 @@ class LocomotionEnv:
     def _zero_metrics(self) -> dict[str, jax.Array]:
         names = [f"reward/{k}" for k, v in self.spec.reward_scales.items() if v != 0.0]
         names += ["episode/return", "episode/length", "episode/distance", "episode/done",
-                  "episode/terminated"]
+                  "episode/terminated", "episode/diverged"]
         return {n: jnp.zeros(()) for n in names}
 
 

@@ -44,11 +44,19 @@ class ResumeMismatchError(RuntimeError):
         self.run_dir = run_dir
         self.differences = differences
         lines = "\n  ".join(differences)
+        if all(d.split(": ", 1)[1].startswith(_MISSING + " ->") for d in differences):
+            # only keys the saved config lacks: the run was saved by an older viploco
+            fix = ("These keys did not exist when the run was saved: it comes from an older "
+                   "viploco, whose env/trainer behaved differently, so it cannot continue "
+                   "exactly. Fix: start a new --out with this version (or resume with the "
+                   "version that wrote the run).")
+        else:
+            fix = ("Fix: drop the flags that change these keys (viploco-train --resume DIR "
+                   "alone continues with the saved config), or start a new --out.")
         super().__init__(
             f"Cannot resume {run_dir}: the config differs from the saved "
             f"{run_dir / CONFIG_NAME} in {len(differences)} key(s) (old -> new):\n  {lines}\n"
-            "Fix: drop the flags that change these keys (viploco-train --resume DIR alone "
-            "continues with the saved config), or start a new --out."
+            + fix
         )
 
 

@@ -331,7 +331,7 @@ class Trainer:
         metrics = {k: jnp.mean(v) for k, v in trs["metrics"].items()
                    if k.startswith("reward/")}
         done_count = jnp.sum(trs["metrics"]["episode/done"])
-        for k in ("return", "length", "distance", "terminated"):
+        for k in ("return", "length", "distance", "terminated", "diverged"):
             metrics[f"episode/{k}"] = (jnp.sum(trs["metrics"][f"episode/{k}"])
                                        / jnp.maximum(done_count, 1.0))
         metrics["episode/count"] = done_count
