@@ -33,7 +33,7 @@ episode (``metrics['episode/return']`` at its end; the running return when ``max
 cuts the episode). **Distance**: horizontal distance [m] from the spawn point at the end of
 the first episode (``metrics['episode/distance']``). **Fall rate**: fraction of first
 episodes that ended by a failure termination (``terminated``: body contact, flipped,
-falling fast, lagging the command at level >= 4, non-finite state) — whether or not the
+falling fast, lagging the command at level >= 4, a diverged simulation) — whether or not the
 goal had been reached before. **Timeout rate**: fraction that ended by the time limit.
 """
 
