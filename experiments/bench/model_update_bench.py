@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import os
 import statistics
 import sys
@@ -50,13 +49,20 @@ from viploco.model import losses as model_losses
 from viploco.model import rssm
 
 
-def observe_sequence_in_scan(params, prev_action, proprio, depth, is_first, key, start=None):
-    """The previous ``observe_sequence``: every part of the observe step inside the scan."""
+def _sequence_start(params, proprio, depth, is_first, start):
+    """What every form does before its scan: (T, B), the start state (the initial state with
+    is_first[0] forced when none is given), is_first and the (T, B, E) embeddings."""
     t_len, batch = is_first.shape
     if start is None:
         start = rssm.initial_state(params, batch)
         is_first = is_first.at[0].set(True)
-    embeddings = rssm.embed(params, proprio, depth)
+    return t_len, batch, start, is_first, rssm.embed(params, proprio, depth)
+
+
+def observe_sequence_in_scan(params, prev_action, proprio, depth, is_first, key, start=None):
+    """The first ``observe_sequence``: every part of the observe step inside the scan."""
+    t_len, _, start, is_first, embeddings = _sequence_start(params, proprio, depth, is_first,
+                                                            start)
 
     def body(state, inp):
         act, emb, first, k = inp
@@ -68,59 +74,40 @@ def observe_sequence_in_scan(params, prev_action, proprio, depth, is_first, key,
     return out
 
 
-def observe_sequence_noise_in_chain(params, prev_action, proprio, depth, is_first, key,
-                                    start=None):
-    """Session 13's ``observe_sequence``: prior heads after the scan, but the posterior's
-    Gumbel noise drawn inside each step of the chain (same keys, same values)."""
-    t_len, batch = is_first.shape
-    if start is None:
-        start = rssm.initial_state(params, batch)
-        is_first = is_first.at[0].set(True)
-    embeddings = rssm.embed(params, proprio, depth)
-    k_prior, k_post = jax.vmap(jax.random.split, out_axes=1)(jax.random.split(key, t_len))
+def observe_sequence_after_scan(*, noise_in_chain: bool, remat: bool):
+    """``observe_sequence`` with the prior heads after the scan, rebuilt from the package's
+    pieces: ``noise_in_chain`` draws the posterior's Gumbel noise inside each step (session
+    13's form; same keys, same values), ``remat`` puts the scan body under
+    ``jax.checkpoint`` saving only matmul outputs (the forward chain stores far fewer
+    residuals: on CPU its body falls from 137 to 64 fusions, mostly dynamic-update-slices of
+    saved values, and the backward chain recomputes the elementwise work: 78 -> 143)."""
+    def observe(params, prev_action, proprio, depth, is_first, key, start=None):
+        t_len, batch, start, is_first, embeddings = _sequence_start(params, proprio, depth,
+                                                                    is_first, start)
+        k_prior, k_post = jax.vmap(jax.random.split, out_axes=1)(jax.random.split(key, t_len))
+        noise = jax.vmap(lambda k: rssm.prior_noise(params, k, (batch,)))
 
-    def body(state, inp):
-        act, emb, first, k = inp
-        post, prev_state, post_logp = rssm._posterior_step(
-            params, state, act, emb, first, rssm.prior_noise(params, k, (batch,)))
-        return post, (post, prev_state.x, post_logp)
+        def body(state, inp):
+            act, emb, first, k_or_noise = inp
+            gumbel = (rssm.prior_noise(params, k_or_noise, (batch,)) if noise_in_chain
+                      else k_or_noise)
+            post, prev_state, post_logp = rssm._posterior_step(params, state, act, emb, first,
+                                                               gumbel)
+            return post, (post, prev_state.x, post_logp)
 
-    _, (post, prev_x, post_logp) = jax.lax.scan(
-        body, start, (prev_action, embeddings, is_first, k_post))
-    gumbel = jax.vmap(lambda k: rssm.prior_noise(params, k, (batch,)))(k_prior)
-    prior, prior_logp = rssm._prior_heads(params, post.h, prev_x, gumbel)
-    return post, prior, im.ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
-
-
-def observe_sequence_remat_dots(params, prev_action, proprio, depth, is_first, key, start=None):
-    """The package's ``observe_sequence`` with the scan body under ``jax.checkpoint`` saving
-    only matmul outputs: the forward chain stores far fewer residuals (on CPU its scan body
-    falls from 137 to 64 fusions, mostly dynamic-update-slices of saved values) and the
-    backward chain recomputes the elementwise work (78 -> 143 fusions on CPU)."""
-    t_len, batch = is_first.shape
-    if start is None:
-        start = rssm.initial_state(params, batch)
-        is_first = is_first.at[0].set(True)
-    embeddings = rssm.embed(params, proprio, depth)
-    k_prior, k_post = jax.vmap(jax.random.split, out_axes=1)(jax.random.split(key, t_len))
-    noise = jax.vmap(lambda k: rssm.prior_noise(params, k, (batch,)))
-
-    @functools.partial(jax.checkpoint, policy=jax.checkpoint_policies.dots_saveable)
-    def body(state, inp):
-        act, emb, first, gumbel = inp
-        post, prev_state, post_logp = rssm._posterior_step(params, state, act, emb, first,
-                                                           gumbel)
-        return post, (post, prev_state.x, post_logp)
-
-    _, (post, prev_x, post_logp) = jax.lax.scan(
-        body, start, (prev_action, embeddings, is_first, noise(k_post)))
-    prior, prior_logp = rssm._prior_heads(params, post.h, prev_x, noise(k_prior))
-    return post, prior, im.ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
+        if remat:
+            body = jax.checkpoint(body, policy=jax.checkpoint_policies.dots_saveable)
+        per_step = k_post if noise_in_chain else noise(k_post)
+        _, (post, prev_x, post_logp) = jax.lax.scan(
+            body, start, (prev_action, embeddings, is_first, per_step))
+        prior, prior_logp = rssm._prior_heads(params, post.h, prev_x, noise(k_prior))
+        return post, prior, im.ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
+    return observe
 
 
 VARIANTS = {"after_scan": rssm.observe_sequence, "in_scan": observe_sequence_in_scan,
-            "noise_in_chain": observe_sequence_noise_in_chain,
-            "remat_dots": observe_sequence_remat_dots}
+            "noise_in_chain": observe_sequence_after_scan(noise_in_chain=True, remat=False),
+            "remat_dots": observe_sequence_after_scan(noise_in_chain=False, remat=True)}
 
 
 def random_batch(key: jax.Array, dims: im.ModelDims, t_len: int, batch: int) -> im.ModelBatch:
