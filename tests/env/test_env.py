@@ -131,7 +131,8 @@ def test_terrain_names_parse_and_flat_means_the_floor():
 
 
 def test_diverged_physics_ends_the_episode_with_zero_reward():
-    """A blown-up simulation must end its episode with reward 0 and no distance credited.
+    """A blown-up simulation must end its episode like a fall (reward: the termination
+    penalty alone) with no distance credited.
     Here Cassie's left hip flexion is kicked to 1.5e3 rad/s: without the guard the state
     stays finite, the episode goes on and the step's reward is about -7e20 (squared
     accelerations), which overflowed PPO's value loss in a CPU training run (iteration 4383).
@@ -146,10 +147,13 @@ def test_diverged_physics_ends_the_episode_with_zero_reward():
     m = {k: np.asarray(v) for k, v in s1.metrics.items()}
     assert m["episode/diverged"].tolist() == [0.0, 1.0]
     assert np.asarray(s1.terminated).tolist() == [False, True]
-    assert float(s1.reward[1]) == 0.0 and np.isfinite(float(s1.reward[0]))
-    assert m["episode/distance"][1] == 0.0 and m["episode/return"][1] == 0.0
+    fall = env.spec.reward_scales["termination"] * env.dt  # -200 x 0.02 s (Table I)
+    assert fall == pytest.approx(-4.0)
+    assert float(s1.reward[1]) == pytest.approx(fall) and np.isfinite(float(s1.reward[0]))
+    assert m["episode/distance"][1] == 0.0
+    assert m["episode/return"][1] == pytest.approx(fall)
     for name, v in m.items():
         if name.startswith("reward/"):
-            assert v[1] == 0.0, name
+            assert v[1] == (pytest.approx(fall) if name == "reward/termination" else 0.0), name
     # the state it continues from is a fresh, finite episode
     assert np.all(np.isfinite(np.asarray(s1.data.qvel))) and int(s1.info.step[1]) == 0

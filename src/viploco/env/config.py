@@ -81,7 +81,8 @@ class TerminationConfig:
     max_speed: float = 1000.0
     """Any generalised velocity (base m/s and rad/s, joint rad/s) above this in magnitude, or
     a non-finite state, means the physics diverged (MJX has no MuJoCo-style bad-qacc reset):
-    the episode ends, that step's reward is 0 and the curriculum credits no distance. Far
+    the episode ends as a fall (that step's reward is the termination penalty alone) and the
+    curriculum credits no distance. Far
     above any real motion of the three robots (joint limits 15-40 rad/s) and far below the
     magnitudes at which float32 rewards overflow."""
 

@@ -244,9 +244,9 @@ class LocomotionEnv:
         level = self.terrain.level(info.terrain)
         lagging = ((command[0] > 0) & (lin_vel[0] - command[0] < -t.lag_velocity)) | (
             (command[0] < 0) & (lin_vel[0] - command[0] > t.lag_velocity))
-        # a blown-up simulation (non-finite qpos, absurd or NaN qvel) ends the episode; its
-        # reward terms (squared accelerations of ~1e9 m/s and more) would otherwise reach the
-        # returns as ~1e20 and overflow the value loss
+        # a blown-up simulation (non-finite qpos, absurd or NaN qvel) ends the episode like a
+        # fall; its other reward terms (squared accelerations: ~1e21 per step in a Cassie run)
+        # would reach the returns and overflow the value loss
         diverged = ~(jnp.all(jnp.isfinite(qpos)) & jnp.all(jnp.abs(qvel) < t.max_speed))
         terminated = (term_contact | (gravity[2] > 0)
                       | (qvel[2] < t.min_vertical_velocity)
@@ -269,8 +269,12 @@ class LocomotionEnv:
             cheat_active=self.terrain.cheat_active(info.terrain),
             terminated=terminated, dt=self.dt)
         reward, terms = compute_reward(ctx, s.reward_scales, cfg.rewards, s.only_positive_rewards)
-        reward = jnp.where(jnp.isfinite(reward) & ~diverged, reward, 0.0)
-        terms = {k: jnp.where(diverged, 0.0, v) for k, v in terms.items()}
+        # diverged: the termination penalty alone (a fall's, so that provoking a blow-up
+        # never pays better than falling); its other terms are zeroed
+        fall = terms.get("reward/termination", jnp.zeros(()))
+        reward = jnp.where(diverged, fall, jnp.where(jnp.isfinite(reward), reward, 0.0))
+        terms = {k: v if k == "reward/termination" else jnp.where(diverged, 0.0, v)
+                 for k, v in terms.items()}
 
         # --- pushes (applied to the next step's initial velocity)
         push = r.enabled & ((step_no % self.push_steps) == 0)
