@@ -223,6 +223,7 @@ def observe_sequence(
     # on the step keys, so it is drawn for all T before the scan too (no generator in the
     # chain). Same values as a loop of observe_step.
     noise = jax.vmap(lambda k: prior_noise(params, k, (batch,)))
+
     def body(state: ModelState, inp: tuple[Array, ...]) -> tuple[ModelState, Any]:
         act, emb, first, gumbel = inp
         post, prev_state, post_logp = _posterior_step(params, state, act, emb, first, gumbel)
