@@ -158,6 +158,9 @@ def measure(variant: str, params, opt_state, batch, repeats: int) -> dict[str, A
         "compile_s": compile_s,
         "kernels_per_update": census.get("kernels_per_execution_implied"),
         "kernels_in_chain": chain_kernels(census, t_len),
+        # each T-trip scan body's kernels by kind (forward and backward chain)
+        "chain_bodies": [lp["kernels_in_body"] for lp in census["while_loops"]
+                         if lp["trip_count"] == t_len],
         "loss": float(out[2]["model/loss"]),
     }
 
