@@ -125,10 +125,9 @@ def random_batch(key: jax.Array, dims: im.ModelDims, t_len: int, batch: int) -> 
     )
 
 
-def chain_kernels(census: dict[str, Any], t_len: int) -> int:
-    """Kernels per time step of the scans that run T times (forward and backward)."""
-    return sum(sum(lp["kernels_in_body"].values()) for lp in census["while_loops"]
-               if lp["trip_count"] == t_len)
+def chain_bodies(census: dict[str, Any], t_len: int) -> list[dict[str, int]]:
+    """Kernels by kind in the body of each scan that runs T times (forward and backward)."""
+    return [lp["kernels_in_body"] for lp in census["while_loops"] if lp["trip_count"] == t_len]
 
 
 def measure(variant: str, params, opt_state, batch, repeats: int) -> dict[str, Any]:
@@ -151,16 +150,15 @@ def measure(variant: str, params, opt_state, batch, repeats: int) -> dict[str, A
     finally:
         model_losses.observe_sequence = rssm.observe_sequence
     t_len = batch.is_first.shape[0]
+    bodies = chain_bodies(census, t_len)  # forward and backward chain
     return {
         "variant": variant,
         "ms_per_update": 1e3 * statistics.median(times),
         "ms_per_update_min": 1e3 * min(times),
         "compile_s": compile_s,
         "kernels_per_update": census.get("kernels_per_execution_implied"),
-        "kernels_in_chain": chain_kernels(census, t_len),
-        # each T-trip scan body's kernels by kind (forward and backward chain)
-        "chain_bodies": [lp["kernels_in_body"] for lp in census["while_loops"]
-                         if lp["trip_count"] == t_len],
+        "kernels_in_chain": sum(sum(b.values()) for b in bodies),
+        "chain_bodies": bodies,
         "loss": float(out[2]["model/loss"]),
     }
 

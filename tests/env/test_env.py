@@ -130,10 +130,9 @@ def test_terrain_names_parse_and_flat_means_the_floor():
         parse_terrain("lava")
 
 
-def test_diverged_physics_ends_the_episode_with_zero_reward():
+def test_diverged_physics_ends_the_episode_as_a_fall():
     """A blown-up simulation must end its episode like a fall (reward: the termination
-    penalty alone) with no distance credited.
-    Here Cassie's left hip flexion is kicked to 1.5e3 rad/s: without the guard the state
+    penalty alone) with no distance credited. Here Cassie's left hip flexion is kicked to 1.5e3 rad/s: without the guard the state
     stays finite, the episode goes on and the step's reward is about -7e20 (squared
     accelerations), which overflowed PPO's value loss in a CPU training run (iteration 4383).
     Cassie, because Go1's only-positive-rewards clipping hides such penalties."""

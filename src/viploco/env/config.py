@@ -82,9 +82,8 @@ class TerminationConfig:
     """Any generalised velocity (base m/s and rad/s, joint rad/s) above this in magnitude, or
     a non-finite state, means the physics diverged (MJX has no MuJoCo-style bad-qacc reset):
     the episode ends as a fall (that step's reward is the termination penalty alone) and the
-    curriculum credits no distance. Far
-    above any real motion of the three robots (joint limits 15-40 rad/s) and far below the
-    magnitudes at which float32 rewards overflow."""
+    curriculum credits no distance. Far above any real motion of the three robots (joint
+    limits 15-40 rad/s) and far below the magnitudes at which float32 rewards overflow."""
 
 
 @dataclasses.dataclass(frozen=True)
