@@ -36,6 +36,10 @@ from viploco.env.factory import build_env
 from viploco.env.tile_terrain import TileTerrainConfig
 
 
+PARTS = ("none", "reset_tile", "geometric_contacts", "scan", "depth", "shared_window",
+         "per_foot_2")
+
+
 def _ablate(env, part: str) -> None:
     hooks = env.terrain
     if part == "reset_tile":
@@ -50,8 +54,9 @@ def _ablate(env, part: str) -> None:
         raise ValueError(part)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Command-line options (``argv`` default: ``sys.argv[1:]``), parts checked."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="go1")
     ap.add_argument("--envs", type=int, default=32)
     ap.add_argument("--steps", type=int, default=20)
@@ -59,7 +64,15 @@ def main() -> None:
     ap.add_argument("--parts", default="none,reset_tile,geometric_contacts,scan,depth,"
                                        "shared_window,per_foot_2,none")
     ap.add_argument("--out", type=Path, default=None)
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
+    unknown = [p for p in a.parts.split(",") if p not in PARTS]
+    if unknown:
+        ap.error(f"unknown part(s) {unknown}; choose from {list(PARTS)}")
+    return a
+
+
+def main() -> None:
+    a = parse_args()
     rows = []
     for part in a.parts.split(","):
         tile = {"shared_window": TileTerrainConfig(slots_per_foot=0),

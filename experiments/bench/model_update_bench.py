@@ -163,7 +163,8 @@ def measure(variant: str, params, opt_state, batch, repeats: int) -> dict[str, A
     }
 
 
-def main() -> None:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Command-line options (``argv`` default: ``sys.argv[1:]``), variants checked."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--robot", default="go1", help="whose data sizes (proprio, joints, depth)")
     ap.add_argument("--sequences", type=int, default=16, help="batch B of one update")
@@ -172,8 +173,15 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--variants", default="after_scan,in_scan,noise_in_chain,remat_dots")
     ap.add_argument("--out", default=None, help="folder for model_update.json")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
+    unknown = [v for v in args.variants.split(",") if v not in VARIANTS]
+    if unknown:
+        ap.error(f"unknown variant(s) {unknown}; choose from {list(VARIANTS)}")
+    return args
 
+
+def main() -> None:
+    args = parse_args()
     cfg = im.small_model_config() if args.small else im.InternalModelConfig()
     _, dims, params = fresh_model(args.robot, cfg, jax.random.PRNGKey(0))
     opt_state = im.make_optimizer(cfg).init(params)

@@ -31,11 +31,16 @@ from viploco.training.config import config_to_dict
 from viploco.training.export import load_policy
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Command-line options (``argv`` default: ``sys.argv[1:]``)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", type=int, default=8)
     ap.add_argument("--out", type=Path, default=None)
-    a = ap.parse_args()
+    return ap.parse_args(argv)
+
+
+def main() -> None:
+    a = parse_args()
     bundle, _ = load_policy(default_checkpoint("go1"), robot="go1")
     env = build_env("go1", "mixed", cfg=bundle.cfg.env)
     B = a.robots

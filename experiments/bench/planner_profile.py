@@ -272,7 +272,8 @@ def _print(variant: str, r: dict[str, Any]) -> None:
               f"{t['total_ms_per_step']:9.3f}")
 
 
-def main() -> None:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Command-line options (``argv`` default: ``sys.argv[1:]``), variants checked."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="go1")
     ap.add_argument("--robots", type=int, default=1)
@@ -280,11 +281,16 @@ def main() -> None:
     ap.add_argument("--variants", default="default",
                     help=f"comma-separated, of {','.join(VARIANTS)}")
     ap.add_argument("--out", required=True)
-    a = ap.parse_args()
-    variants = a.variants.split(",")
-    unknown = [v for v in variants if v not in VARIANTS]
+    a = ap.parse_args(argv)
+    unknown = [v for v in a.variants.split(",") if v not in VARIANTS]
     if unknown:
         ap.error(f"unknown variant(s) {unknown}; choose from {list(VARIANTS)}")
+    return a
+
+
+def main() -> None:
+    a = parse_args()
+    variants = a.variants.split(",")
     os.makedirs(a.out, exist_ok=True)
     results: dict[str, Any] = {}
     for variant in variants:

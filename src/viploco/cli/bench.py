@@ -132,12 +132,18 @@ def run_planner(args: PlannerBench) -> list[dict]:
     return rows
 
 
-def main(argv: list[str] | None = None) -> None:
+def parse_args(argv: list[str] | None = None) -> EnvBench | DepthBench | PlannerBench:
+    """The chosen benchmark's options (``argv`` default: ``sys.argv[1:]``); exits with
+    tyro's message on a bad option."""
     helptext.install()
-    cmd = tyro.extras.subcommand_cli_from_dict(
+    return tyro.extras.subcommand_cli_from_dict(
         {"env": EnvBench, "depth": DepthBench, "planner": PlannerBench}, prog="viploco-bench",
         args=argv,
         description="Benchmarks of viploco's hot paths (prints a table, writes JSON with --out).")
+
+
+def main(argv: list[str] | None = None) -> None:
+    cmd = parse_args(argv)
     if isinstance(cmd, EnvBench):
         run_env(cmd)
     elif isinstance(cmd, DepthBench):

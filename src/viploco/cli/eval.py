@@ -136,6 +136,22 @@ def resolve_terrains(name: str | None, smoke: bool) -> tuple[Any, ...]:
     return DEFAULT_TERRAINS if t is None else (t,)
 
 
+def check_args(args: EvalArgs) -> tuple[bool, tuple[Any, ...], tuple[int, ...]]:
+    """Validate the options that need no checkpoint (robot, planner, preset, terrain,
+    levels): ValueError naming the bad one. Returns (smoke preset?, terrains, levels)."""
+    from viploco.robots.spec import load_spec
+
+    load_spec(args.robot)  # unknown robot -> error listing the known ones
+    if args.planner not in ("none", "mppi"):
+        raise ValueError(f"unknown --planner {args.planner!r}; choose 'none' or 'mppi'")
+    if args.preset not in ("smoke", "paper"):
+        raise ValueError(f"unknown --preset {args.preset!r}; choose 'smoke' or 'paper'")
+    smoke = args.preset == "smoke"
+    terrains = resolve_terrains(args.terrain, smoke)
+    levels = _levels(args.levels) if args.levels else ((0,) if smoke else tuple(range(10)))
+    return smoke, terrains, levels
+
+
 def run(args: EvalArgs) -> Path:
     from viploco.evaluation.evaluate import (
         EvalConfig,
@@ -146,17 +162,9 @@ def run(args: EvalArgs) -> Path:
     )
     from viploco.evaluation.plots import plot_com_prediction, plot_success_return
     from viploco.evaluation.policies import make_controller
-    from viploco.robots.spec import load_spec
     from viploco.training.export import load_policy
 
-    load_spec(args.robot)  # unknown robot -> error listing the known ones
-    if args.planner not in ("none", "mppi"):
-        raise ValueError(f"unknown --planner {args.planner!r}; choose 'none' or 'mppi'")
-    if args.preset not in ("smoke", "paper"):
-        raise ValueError(f"unknown --preset {args.preset!r}; choose 'smoke' or 'paper'")
-    smoke = args.preset == "smoke"
-    terrains = resolve_terrains(args.terrain, smoke)
-    levels = _levels(args.levels) if args.levels else ((0,) if smoke else tuple(range(10)))
+    smoke, terrains, levels = check_args(args)
     episodes = args.episodes if args.episodes is not None else (2 if smoke else 20)
     episode_s = args.episode_s if args.episode_s is not None else (
         SMOKE_EPISODE_S if smoke else PAPER_EPISODE_S)
@@ -228,12 +236,17 @@ def run(args: EvalArgs) -> Path:
     return out
 
 
+def parse_args(argv: list[str] | None = None) -> EvalArgs:
+    """Options (``argv`` default: ``sys.argv[1:]``); exits with tyro's message on a bad one."""
+    helptext.install()
+    return tyro.cli(EvalArgs, args=argv, prog="viploco-eval",
+                    description=__doc__.split("\n\n")[0] if __doc__ else None)
+
+
 def main(argv: list[str] | None = None) -> None:
     if "DISPLAY" not in os.environ:
         os.environ.setdefault("MUJOCO_GL", "egl")
-    helptext.install()
-    args = tyro.cli(EvalArgs, args=argv, prog="viploco-eval",
-                    description=__doc__.split("\n\n")[0] if __doc__ else None)
+    args = parse_args(argv)
     from viploco.robots.spec import RobotSpecError
     from viploco.training.checkpoint import CheckpointCorruptError, CheckpointMismatchError
 

@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# Shortest GPU call (prepared 2026-12-17, session 15, for ~180 s of command time): the
+# H100 rows that issues 2 and 3 still lack, in priority order. Go1 on the curriculum mix
+# with the default 3 terrain slots per foot (issue 3's H100 row; the H200 gave 461,896),
+# then flat ground for Go1 at 1024/4096/16384 envs and Cassie and TronA1-W at 4096 (issue
+# 2). Every row is written as soon as it ends; a call stopped at its limit keeps them.
+# Run as: timeout 200 bash experiments/bench/gpu_call_s15.sh 2>&1 | tee $OUT/log.txt
+# (carry .whl). Fetch $OUT/results.tar and $OUT/log.txt.
+set -u
+source experiments/bench/gpu_setup.sh || exit 1
+run 70 $B env --robot go1 --envs 4096 --steps 50 --repeats 3 --terrain mixed --out $OUT/bench/env_go1_mixed.json
+run 60 $B env --robot go1 --envs 4096 --steps 40 --repeats 2 --terrain flat --out $OUT/bench/env_go1_flat.json
+run 50 $B env --robot cassie --envs 4096 --steps 40 --repeats 2 --terrain flat --out $OUT/bench/env_cassie_flat.json
+run 50 $B env --robot trona1w --envs 4096 --steps 40 --repeats 2 --terrain flat --out $OUT/bench/env_trona1w_flat.json
+run 90 $B env --robot go1 --envs 1024,16384 --steps 40 --repeats 2 --terrain flat --out $OUT/bench/env_go1_flat_1k_16k.json
+tar tf $OUT/results.tar; echo "=== $(date +%T) done"
