@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from viploco.env import physics as ph
 from viploco.env.config import EnvConfig, RandomizationConfig
 from viploco.env.core import LocomotionEnv
 from viploco.env.observations import privileged_size, proprio_size
@@ -156,3 +157,37 @@ def test_diverged_physics_ends_the_episode_as_a_fall():
             assert v[1] == (pytest.approx(fall) if name == "reward/termination" else 0.0), name
     # the state it continues from is a fresh, finite episode
     assert np.all(np.isfinite(np.asarray(s1.data.qvel))) and int(s1.info.step[1]) == 0
+
+
+def test_auto_reset_selects_the_integration_state_only():
+    """The auto-reset replaces only MuJoCo's integration state (``physics.select_state``),
+    not all of mjx.Data: the trajectory after a reset must be bitwise the one of the full
+    select, while the derived fields (here ``xpos``) are left stale until the next step."""
+    env = LocomotionEnv(EnvConfig(), load_spec("go1"))
+    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(5), 2))
+    s = s.replace(info=s.info.replace(step=s.info.step.at[1].set(env.episode_steps - 1)))
+    actions = 0.5 * jax.random.uniform(jax.random.PRNGKey(6), (4, 2, env.action_size),
+                                       minval=-1.0, maxval=1.0)
+
+    def rollout(select):
+        def run(s):
+            def body(s, a):
+                s = jax.vmap(env.step)(s, a)
+                return s, (s.data.qpos, s.data.qvel, s.obs, s.reward, s.done, s.data.xpos)
+            return jax.lax.scan(body, s, actions)[1]
+        original = ph.select_state
+        ph.select_state = select
+        try:
+            return jax.jit(run)(s)
+        finally:
+            ph.select_state = original
+
+    every_leaf = lambda p, new, old: jax.tree.map(lambda a, b: jnp.where(p, a, b), new, old)
+    *ref, ref_xpos = rollout(every_leaf)
+    *got, got_xpos = rollout(ph.select_state)
+    assert np.asarray(ref[4]).tolist()[0] == [False, True]  # env 1 restarted at the first step
+    for a, b in zip(jax.tree.leaves(ref), jax.tree.leaves(got), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # the two differ where they may: env 1's poses right after its reset (before any physics)
+    assert not np.array_equal(np.asarray(ref_xpos[0, 1]), np.asarray(got_xpos[0, 1]))
+    np.testing.assert_array_equal(np.asarray(ref_xpos[1:]), np.asarray(got_xpos[1:]))

@@ -300,12 +300,12 @@ class LocomotionEnv:
         # --- auto-reset: a finished episode continues as a fresh one (curriculum updated).
         # Under vmap a branch would run both sides anyway, so the reset candidate (new tile,
         # DR, spawn, command: array ops only, no forward pass) is built every step and
-        # selected per env with `where`.
+        # selected per env with `where` (for the physics, only its integration state).
         commanded = jnp.abs(info.command[0]) * cfg.episode_length_s
         next_terrain = self.terrain.next_episode(info.terrain, walked, commanded, k_reset)
         r_info, r_data = self._reset_episode(k_reset, next_terrain)
         pick = lambda a, b: jnp.where(done, a, b)
-        data = jax.tree.map(pick, r_data, data)
+        data = ph.select_state(done, r_data, data)
         info = jax.tree.map(pick, r_info, info)
         zf = lambda x: jnp.where(done, jnp.zeros_like(x), x)
         obs = self._observe(data, info, refresh_depth=refresh_depth, foot_force=zf(foot_f),

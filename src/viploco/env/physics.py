@@ -1,4 +1,5 @@
-"""Small pure helpers that read MJX data: Euler angles, angle wrapping, contact forces.
+"""Small pure helpers on MJX data: Euler angles, angle wrapping, contact forces, the
+integration state.
 
 Rotation matrices come from :func:`viploco.sensing.camera.quat_to_rot` (one implementation).
 """
@@ -21,6 +22,23 @@ def quat_to_rpy(q: jax.Array) -> jax.Array:
 
 def wrap_angle(a: jax.Array) -> jax.Array:
     return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+
+# MuJoCo's integration state (mjSTATE_INTEGRATION: time, qpos, qvel, act, history, warm start,
+# plugin state and the user inputs): what a step reads. Every other mjx.Data field (poses,
+# inertias, contacts, constraint rows ...) is recomputed by the step's forward pass first.
+INTEGRATION_STATE = ("time", "qpos", "qvel", "act", "history", "qacc_warmstart",
+                     "plugin_state", "ctrl", "qfrc_applied", "xfrc_applied", "eq_active",
+                     "mocap_pos", "mocap_quat", "userdata")
+
+
+def select_state(pred: jax.Array, new: mjx.Data, old: mjx.Data) -> mjx.Data:
+    """``old`` with its integration state replaced by ``new``'s where ``pred`` (one env's
+    () bool). The next step continues exactly as from ``new`` (same trajectory, bitwise);
+    the derived fields keep ``old``'s values until that step recomputes them, so read none of
+    them before it (e.g. ``geom_xpos`` at an episode's first step)."""
+    return old.replace(**{f: jnp.where(pred, getattr(new, f), getattr(old, f))
+                          for f in INTEGRATION_STATE})
 
 
 def contact_forces_world(d: mjx.Data) -> jax.Array:
