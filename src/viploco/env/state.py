@@ -90,6 +90,9 @@ class EnvState:
     """Full state of one env."""
 
     data: mjx.Data
+    """MJX physics state. Right after an auto-reset (``info.step == 0``) only its integration
+    state (qpos, qvel, ...; ``physics.INTEGRATION_STATE``) is the new episode's: the derived
+    fields (poses, contacts) are stale until the next step recomputes them."""
     obs: Observation
     reward: jax.Array
     """() reward of the last step (scaled, times dt)."""
