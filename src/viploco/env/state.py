@@ -90,9 +90,10 @@ class EnvState:
     """Full state of one env."""
 
     data: mjx.Data
-    """MJX physics state. Right after an auto-reset (``info.step == 0``) only its integration
-    state (qpos, qvel, ...; ``physics.INTEGRATION_STATE``) is the new episode's: the derived
-    fields (poses, contacts) are stale until the next step recomputes them."""
+    """MJX physics state. At an episode's first state (``info.step == 0``: from ``reset`` or
+    an auto-reset) only its integration state (qpos, qvel, ...; ``physics.INTEGRATION_STATE``)
+    is the episode's: no forward pass has run, so the derived fields (poses, contacts) are
+    placeholders or the last episode's until the first step recomputes them."""
     obs: Observation
     reward: jax.Array
     """() reward of the last step (scaled, times dt)."""
