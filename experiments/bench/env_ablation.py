@@ -30,11 +30,10 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-from viploco.bench.common import device_name, time_call
+from viploco.bench.common import check_choices, device_name, time_call
 from viploco.bench.env_bench import full_env_rollout
 from viploco.env.factory import build_env
 from viploco.env.tile_terrain import TileTerrainConfig
-
 
 PARTS = ("none", "reset_tile", "geometric_contacts", "scan", "depth", "shared_window",
          "per_foot_2")
@@ -65,9 +64,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                                        "shared_window,per_foot_2,none")
     ap.add_argument("--out", type=Path, default=None)
     a = ap.parse_args(argv)
-    unknown = [p for p in a.parts.split(",") if p not in PARTS]
-    if unknown:
-        ap.error(f"unknown part(s) {unknown}; choose from {list(PARTS)}")
+    check_choices(ap, a.parts, list(PARTS), "--parts")
     return a
 
 

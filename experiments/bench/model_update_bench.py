@@ -43,7 +43,13 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from planner_profile import hlo_census
 
 from viploco import model as im
-from viploco.bench.common import device_name, print_table, run_metadata, write_json
+from viploco.bench.common import (
+    check_choices,
+    device_name,
+    print_table,
+    run_metadata,
+    write_json,
+)
 from viploco.bench.planner_bench import fresh_model
 from viploco.model import losses as model_losses
 from viploco.model import rssm
@@ -174,9 +180,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--variants", default="after_scan,in_scan,noise_in_chain,remat_dots")
     ap.add_argument("--out", default=None, help="folder for model_update.json")
     args = ap.parse_args(argv)
-    unknown = [v for v in args.variants.split(",") if v not in VARIANTS]
-    if unknown:
-        ap.error(f"unknown variant(s) {unknown}; choose from {list(VARIANTS)}")
+    check_choices(ap, args.variants, list(VARIANTS), "--variants")
     return args
 
 

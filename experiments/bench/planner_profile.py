@@ -53,7 +53,7 @@ from typing import Any
 import jax
 
 from viploco import model as im
-from viploco.bench.common import device_name
+from viploco.bench.common import check_choices, device_name
 from viploco.bench.planner_bench import control_step
 from viploco.planning.model_adapter import internal_model_planner
 from viploco.planning.mppi import MatmulPrecision, MPPIConfig, PlannerModel, key_as_noise
@@ -282,9 +282,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help=f"comma-separated, of {','.join(VARIANTS)}")
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
-    unknown = [v for v in a.variants.split(",") if v not in VARIANTS]
-    if unknown:
-        ap.error(f"unknown variant(s) {unknown}; choose from {list(VARIANTS)}")
+    check_choices(ap, a.variants, list(VARIANTS), "--variants")
     return a
 
 

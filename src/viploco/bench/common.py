@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import datetime
 import json
 import platform
@@ -68,3 +69,14 @@ def write_json(rows: Sequence[dict[str, Any]], out: Path | None, meta: dict[str,
     tmp.write_text(json.dumps({"meta": meta, "rows": list(rows)}, indent=2))
     tmp.replace(out)
     print(f"wrote {out}")
+
+
+def check_choices(ap: argparse.ArgumentParser, text: str, choices: Sequence[str],
+                  option: str) -> list[str]:
+    """The comma-separated names of ``option`` (e.g. ``--variants``), each one of
+    ``choices``; otherwise ``ap.error`` (exit 2) naming the unknown ones and the choices."""
+    names = text.split(",")
+    unknown = [n for n in names if n not in choices]
+    if unknown:
+        ap.error(f"{option}: unknown {unknown}; choose from {list(choices)}")
+    return names
