@@ -72,7 +72,7 @@ def check_command(argv: list[str]) -> None:
         raise AssertionError(f"no parser known for: python3 {shlex.join(argv)}")
 
 
-def test_every_call_is_either_prepared_or_a_record():
+def test_prepared_calls_are_found_and_every_record_exists():
     assert PREPARED, "no prepared GPU call found"
     assert all((BENCH / n).is_file() for n in RAN), "a RAN entry names a missing script"
 

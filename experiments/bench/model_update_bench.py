@@ -170,7 +170,8 @@ def measure(variant: str, params, opt_state, batch, repeats: int) -> dict[str, A
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    """Command-line options (``argv`` default: ``sys.argv[1:]``), variants checked."""
+    """Command-line options (``argv`` default: ``sys.argv[1:]``); ``variants`` as a checked
+    list."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--robot", default="go1", help="whose data sizes (proprio, joints, depth)")
     ap.add_argument("--sequences", type=int, default=16, help="batch B of one update")
@@ -180,7 +181,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--variants", default="after_scan,in_scan,noise_in_chain,remat_dots")
     ap.add_argument("--out", default=None, help="folder for model_update.json")
     args = ap.parse_args(argv)
-    check_choices(ap, args.variants, list(VARIANTS), "--variants")
+    args.variants = check_choices(ap, args.variants, list(VARIANTS), "--variants")
     return args
 
 
@@ -198,7 +199,7 @@ def main() -> None:
           f"{meta['device']}")
     out = Path(args.out) / "model_update.json" if args.out else None
     rows = []
-    for v in args.variants.split(","):
+    for v in args.variants:
         rows.append(measure(v, params, opt_state, batch, args.repeats))
         # after every row, so a step stopped at its limit keeps what finished
         write_json(rows, out, meta)

@@ -273,7 +273,8 @@ def _print(variant: str, r: dict[str, Any]) -> None:
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    """Command-line options (``argv`` default: ``sys.argv[1:]``), variants checked."""
+    """Command-line options (``argv`` default: ``sys.argv[1:]``); ``variants`` as a checked
+    list."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="go1")
     ap.add_argument("--robots", type=int, default=1)
@@ -282,16 +283,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help=f"comma-separated, of {','.join(VARIANTS)}")
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
-    check_choices(ap, a.variants, list(VARIANTS), "--variants")
+    a.variants = check_choices(ap, a.variants, list(VARIANTS), "--variants")
     return a
 
 
 def main() -> None:
     a = parse_args()
-    variants = a.variants.split(",")
     os.makedirs(a.out, exist_ok=True)
     results: dict[str, Any] = {}
-    for variant in variants:
+    for variant in a.variants:
         v = VARIANTS[variant]
         cfg = dataclasses.replace(MPPIConfig(), **v.cfg)
         # raw traces outside --out: a call stopped mid-trace archives --out as it stands
