@@ -22,7 +22,13 @@ from viploco.env import observations as obs_lib
 from viploco.env import physics as ph
 from viploco.env import proximity
 from viploco.env.config import EnvConfig
-from viploco.env.randomization import apply_domain, sample_domain
+from viploco.env.randomization import (
+    apply_domain,
+    between,
+    domain_draws,
+    domain_from_uniforms,
+    draw_uniforms,
+)
 from viploco.env.rewards import RewardContext, check_scales, compute_reward
 from viploco.env.state import EnvInfo, EnvState, Observation
 from viploco.env.terrain_hooks import FlatTerrainHooks, TerrainHooks
@@ -134,26 +140,24 @@ class LocomotionEnv:
         """Sample DR, spawn pose and command for a new episode on ``terrain``."""
         cfg, s, c = self.cfg, self.spec, self.c
         r = cfg.randomization
-        key, k_dr, k_spawn, k_q, k_v, k_cmd, k_pitch = jax.random.split(key, 7)
-        domain = sample_domain(k_dr, r, s.num_joints, self.mj_model.nbody, self.index.base_body)
+        nj, nf, nb = s.num_joints, self.num_feet, self.mj_model.nbody
+        key, k_spawn, k_u = jax.random.split(key, 3)
+        u_dom, u_q, u_v, u_cmd, u_pitch = draw_uniforms(
+            k_u, domain_draws(nj, nb), c.q0.shape, (6,), (2,), ())
+        domain = domain_from_uniforms(u_dom, r, nj, nb, self.index.base_body)
         spawn = self.terrain.spawn(terrain, k_spawn)  # (3,) surface point
-        q = c.q0 * jax.random.uniform(k_q, c.q0.shape, minval=r.reset_joint_scale[0],
-                                      maxval=r.reset_joint_scale[1])
-        if not r.enabled:
-            q = c.q0
+        q = c.q0 * between(u_q, *r.reset_joint_scale) if r.enabled else c.q0
         qpos = jnp.asarray(self._data0.qpos)
         qpos = qpos.at[0:3].set(spawn + jnp.array([0.0, 0.0, s.spawn_height]))
         qpos = qpos.at[3:7].set(jnp.array([1.0, 0.0, 0.0, 0.0]))
         qpos = qpos.at[c.qpos_joint].set(q)
         v = r.reset_base_velocity if r.enabled else 0.0
-        qvel = jnp.zeros(self.mj_model.nv).at[0:6].set(
-            jax.random.uniform(k_v, (6,), minval=-v, maxval=v))
+        qvel = jnp.zeros(self.mj_model.nv).at[0:6].set(between(u_v, -v, v))
         data = self._data0.replace(qpos=qpos, qvel=qvel)
         heading_mode = self.terrain.heading_mode(terrain)
-        command = self._sample_command(k_cmd, heading_mode)
-        pitch_noise = jax.random.uniform(k_pitch, (), minval=-1.0, maxval=1.0)
+        command = self._sample_command(u_cmd, heading_mode)
+        pitch_noise = between(u_pitch, -1.0, 1.0)
         pitch = jnp.deg2rad(s.camera.pitch_deg + s.camera.pitch_noise_deg * pitch_noise)
-        nj, nf = s.num_joints, self.num_feet
         info = EnvInfo(
             key=key, step=jnp.zeros((), jnp.int32), command=command, heading_mode=heading_mode,
             last_action=jnp.zeros(nj), last_qvel=jnp.zeros(nj), feet_air_time=jnp.zeros(nf),
@@ -164,12 +168,12 @@ class LocomotionEnv:
             episode_return=jnp.zeros(()))
         return info, data
 
-    def _sample_command(self, key: jax.Array, heading_mode: jax.Array) -> jax.Array:
+    def _sample_command(self, u: jax.Array, heading_mode: jax.Array) -> jax.Array:
+        """(3,) command (vx, vy = 0, yaw rate) from ``u``, two U[0, 1) numbers."""
         cs = self.spec.commands
-        k1, k2 = jax.random.split(key)
-        vx = jax.random.uniform(k1, (), minval=cs.vx[0], maxval=cs.vx[1])
+        vx = between(u[0], *cs.vx)
         vx = jnp.where(jnp.abs(vx) <= cs.zero_below, 0.0, vx)
-        yaw = jax.random.uniform(k2, (), minval=cs.yaw_rate[0], maxval=cs.yaw_rate[1])
+        yaw = between(u[1], *cs.yaw_rate)
         yaw = jnp.where(heading_mode, 0.0, yaw)  # heading mode: computed each step from the heading
         if self.cfg.fixed_command is not None:
             vx = jnp.asarray(self.cfg.fixed_command[0], jnp.float32)
@@ -189,7 +193,11 @@ class LocomotionEnv:
         """
         cfg, s, c = self.cfg, self.spec, self.c
         info = state.info
-        key, k_motor, k_push, k_cmd, k_reset = jax.random.split(info.key, 5)
+        # the reset candidate's tile and episode get keys of their own (one key split twice
+        # would give both the same leading sub-keys)
+        key, k_step, k_tile, k_reset = jax.random.split(info.key, 4)
+        u_motor, u_push, u_cmd = draw_uniforms(
+            k_step, (self.physics.decimation, s.num_joints), (2,), (2,))
         action = jnp.clip(action, -s.action_clip, s.action_clip)
         target = jnp.where(c.is_pos, c.q0 + c.action_scale * action, c.action_scale * action)
         sys = apply_domain(self.sys, info.domain, self.index.foot_geoms, self.index.base_body)
@@ -198,9 +206,8 @@ class LocomotionEnv:
         kp = c.kp * info.domain.kp_scale
         kd = c.kd * info.domain.kd_scale
         r = cfg.randomization
-        strength = (jax.random.uniform(k_motor, (self.physics.decimation, s.num_joints),
-                                       minval=r.motor_strength[0], maxval=r.motor_strength[1])
-                    if r.enabled else jnp.ones((self.physics.decimation, s.num_joints)))
+        strength = (between(u_motor, *r.motor_strength) if r.enabled
+                    else jnp.ones((self.physics.decimation, s.num_joints)))
 
         def substep(data: mjx.Data, strength_t: jax.Array) -> tuple[mjx.Data, jax.Array]:
             q = data.qpos[c.qpos_joint]
@@ -234,7 +241,7 @@ class LocomotionEnv:
         cs = s.commands
         step_no = info.step + 1
         resample = (step_no % self.resample_steps) == 0
-        command = jnp.where(resample, self._sample_command(k_cmd, info.heading_mode), info.command)
+        command = jnp.where(resample, self._sample_command(u_cmd, info.heading_mode), info.command)
         yaw_cmd = jnp.clip(cs.heading_gain * ph.wrap_angle(0.0 - heading), cs.yaw_rate[0],
                            cs.yaw_rate[1])
         command = command.at[2].set(jnp.where(info.heading_mode, yaw_cmd, command[2]))
@@ -278,7 +285,7 @@ class LocomotionEnv:
 
         # --- pushes (applied to the next step's initial velocity)
         push = r.enabled & ((step_no % self.push_steps) == 0)
-        vxy = jax.random.uniform(k_push, (2,), minval=-r.push_velocity, maxval=r.push_velocity)
+        vxy = between(u_push, -r.push_velocity, r.push_velocity)
         data = data.replace(qvel=data.qvel.at[0:2].set(jnp.where(push, vxy, data.qvel[0:2])))
 
         info = info.replace(
@@ -302,7 +309,7 @@ class LocomotionEnv:
         # DR, spawn, command: array ops only, no forward pass) is built every step and
         # selected per env with `where` (for the physics, only its integration state).
         commanded = jnp.abs(info.command[0]) * cfg.episode_length_s
-        next_terrain = self.terrain.next_episode(info.terrain, walked, commanded, k_reset)
+        next_terrain = self.terrain.next_episode(info.terrain, walked, commanded, k_tile)
         r_info, r_data = self._reset_episode(k_reset, next_terrain)
         pick = lambda a, b: jnp.where(done, a, b)
         data = ph.select_state(done, r_data, data)

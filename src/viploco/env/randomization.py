@@ -19,23 +19,60 @@ def nominal_domain(num_joints: int, num_bodies: int) -> DomainParams:
         kd_scale=jnp.ones(num_joints))
 
 
+def draw_uniforms(key: jax.Array, *shapes: tuple[int, ...]) -> list[jax.Array]:
+    """U[0, 1) arrays of the given shapes from ONE draw of ``key``.
+
+    A step needs some twenty small random arrays (DR, spawn, command, motor strength, push);
+    drawn one by one, each ``jax.random`` call is its own chain of threefry kernels, which
+    made up about half of the kernels the env adds to the physics (CPU census, 2026-12-18).
+    One draw cut into pieces gives the same distribution with one chain."""
+    sizes = [int(np.prod(s, dtype=int)) for s in shapes]
+    u = jax.random.uniform(key, (sum(sizes),))
+    out, start = [], 0
+    for shape, n in zip(shapes, sizes):
+        out.append(u[start:start + n].reshape(shape))
+        start += n
+    return out
+
+
+def between(u: jax.Array, lo: float, hi: float) -> jax.Array:
+    """Map U[0, 1) numbers linearly onto [lo, hi)."""
+    return lo + (hi - lo) * u
+
+
+def domain_draws(num_joints: int, num_bodies: int) -> tuple[int, ...]:
+    """Shape of the U[0, 1) vector that ``domain_from_uniforms`` maps: friction, added mass,
+    CoM shift (3), link mass scales (nbody), P and D gain factors (nj each)."""
+    return (5 + num_bodies + 2 * num_joints,)
+
+
+def domain_from_uniforms(u: jax.Array, cfg: RandomizationConfig, num_joints: int,
+                         num_bodies: int, base_body: int) -> DomainParams:
+    """One env's parameters from ``u`` (shape ``domain_draws(...)``, U[0, 1)), each mapped
+    onto its range in ``cfg``; nominal when randomisation is off."""
+    if not cfg.enabled:
+        return nominal_domain(num_joints, num_bodies)
+    if u.shape != domain_draws(num_joints, num_bodies):
+        raise ValueError(f"domain_from_uniforms: u has shape {u.shape}, expected "
+                         f"{domain_draws(num_joints, num_bodies)}")
+    nb, nj = num_bodies, num_joints
+    link = between(u[5:5 + nb], *cfg.link_mass_scale)
+    link = link.at[0].set(1.0).at[base_body].set(1.0)  # world body and base keep their mass
+    return DomainParams(
+        friction=between(u[0], *cfg.friction),
+        added_mass=between(u[1], *cfg.added_base_mass),
+        com_shift=between(u[2:5], -cfg.com_shift, cfg.com_shift),
+        link_mass_scale=link,
+        kp_scale=between(u[5 + nb:5 + nb + nj], *cfg.kp_scale),
+        kd_scale=between(u[5 + nb + nj:], *cfg.kd_scale),
+    )
+
+
 def sample_domain(key: jax.Array, cfg: RandomizationConfig, num_joints: int, num_bodies: int,
                   base_body: int) -> DomainParams:
     """Draw one env's parameters uniformly from the ranges of ``cfg``."""
-    if not cfg.enabled:
-        return nominal_domain(num_joints, num_bodies)
-    k = jax.random.split(key, 6)
-    u = lambda kk, r, shape=(): jax.random.uniform(kk, shape, minval=r[0], maxval=r[1])
-    link = u(k[3], cfg.link_mass_scale, (num_bodies,))
-    link = link.at[0].set(1.0).at[base_body].set(1.0)  # world body and base keep their mass
-    return DomainParams(
-        friction=u(k[0], cfg.friction),
-        added_mass=u(k[1], cfg.added_base_mass),
-        com_shift=u(k[2], (-cfg.com_shift, cfg.com_shift), (3,)),
-        link_mass_scale=link,
-        kp_scale=u(k[4], cfg.kp_scale, (num_joints,)),
-        kd_scale=u(k[5], cfg.kd_scale, (num_joints,)),
-    )
+    (u,) = draw_uniforms(key, domain_draws(num_joints, num_bodies))
+    return domain_from_uniforms(u, cfg, num_joints, num_bodies, base_body)
 
 
 def apply_domain(sys: mjx.Model, p: DomainParams, foot_geoms: np.ndarray,
