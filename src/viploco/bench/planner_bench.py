@@ -100,8 +100,8 @@ def control_step(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelConfig,
     """Alg. 1 on a new observation, then Alg. 2 (vmapped over ``robots``), as one jit.
     ``planner_model``: the internal model's PlannerModel unless given (e.g. a variant of it
     to compare)."""
-    key = jax.random.PRNGKey(seed)
-    env, dims, params = fresh_model(robot, model_cfg, key)
+    key, k_init, k_im, k_plan = jax.random.split(jax.random.PRNGKey(seed), 4)
+    env, dims, params = fresh_model(robot, model_cfg, k_init)
     limits = robot_limits(env.spec, env.index)
     pm = internal_model_planner() if planner_model is None else planner_model
     na = env.action_size
@@ -112,11 +112,11 @@ def control_step(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelConfig,
     first = jnp.ones((B,), bool)
     y_prev = im.initial_state(params, B)
     pstate = jax.tree.map(lambda a: jnp.broadcast_to(a, (B,) + a.shape), init_plan_state(cfg, na))
-    keys = jax.random.split(key, B)
+    keys = jax.random.split(k_plan, B)
 
     @jax.jit
     def fn(params, y_prev, pstate, keys):
-        X, y = im.imagine_augment(params, y_prev, prev_a, proprio, depth, first, None, keys[0])
+        X, y = im.imagine_augment(params, y_prev, prev_a, proprio, depth, first, None, k_im)
         act, pstate, info = jax.vmap(plan, in_axes=(None, 0, 0, 0, None, None, None))(
             params, pstate, y, keys, pm, limits, cfg)
         return act, pstate, y

@@ -42,15 +42,16 @@ def bench_planner(model: PlannerModel, params: Any, y0: Any, limits: ConstraintL
         raise ValueError(f"robots and repeats must be >= 1, got {robots}, {repeats}.")
     na = limits.action_low.shape[0]
     state = init_plan_state(cfg, na)
-    key = jax.random.PRNGKey(seed)
+    # one key per call (the compiling one first), split per robot when batched: handing out
+    # `key` itself or fold_in(key, i) would repeat the compiling call's sub-keys
+    call_keys = jax.random.split(jax.random.PRNGKey(seed), repeats + 1)
     batched = robots > 1
     if batched:
         tile = lambda a: jnp.broadcast_to(a, (robots,) + jnp.shape(a))
         y0 = jax.tree.map(tile, y0)
         state = jax.tree.map(tile, state)
-        keys = jax.random.split(key, robots)
-    else:
-        keys = key
+    keys_of = (lambda k: jax.random.split(k, robots)) if batched else (lambda k: k)
+    keys = keys_of(call_keys[0])
     fn = make_plan_fn(model, limits, cfg, batched=batched)
 
     t0 = time.perf_counter()
@@ -60,8 +61,7 @@ def bench_planner(model: PlannerModel, params: Any, y0: Any, limits: ConstraintL
 
     times = []
     for i in range(repeats):
-        keys = jax.random.split(jax.random.fold_in(key, i + 1), robots) if batched else \
-            jax.random.fold_in(key, i + 1)
+        keys = keys_of(call_keys[i + 1])
         t0 = time.perf_counter()
         action, state, info = fn(params, state, y0, keys)
         jax.block_until_ready((action, state, info))
