@@ -4,6 +4,8 @@
 # once, here, before the first device call. The versions are the set seen working with the
 # image's jax 0.11.2 / Python 3.12 (2026-12-16/17); keep one version of each.
 # Usage: bash experiments/bench/fetch_wheels.sh   (from the repo root; ~41 MB)
+# With the wheels the travelling tree is just over the device's 64 MiB limit (2026-12-18):
+# run `bash experiments/bench/park_results.sh park` before the device calls, `restore` after.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 mkdir -p .whl
