@@ -18,7 +18,7 @@ if [ -d $P ]; then CK="--checkpoint $P"; echo "=== policy: $P (this machine's ru
 else CK=""; echo "=== policy: the built-in Go1 policy ($P is missing)"; fi
 E="python3 -m viploco.cli.eval --robot go1 --preset paper --episodes 20 $CK"
 LEFT=$((CALL_S - (SECONDS - START) - 25))
-if [ $LEFT -ge 400 ]; then L=0-4; elif [ $LEFT -ge 280 ]; then L=0-2; elif [ $LEFT -ge 200 ]; then L=0-1; else L=0; fi
+L=$(mppi_levels $LEFT)
 echo "=== $LEFT s left for the evaluation with MPPI: levels $L"
 run $LEFT $E --planner mppi --levels $L --out /tmp/ev_mppi_L$L
 keep_eval /tmp/ev_mppi_L$L

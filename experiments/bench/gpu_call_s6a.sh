@@ -28,9 +28,9 @@ START=$SECONDS
 run 110 python3 experiments/bench/planner_profile.py --robot go1 --calls 10 --variants default,keys_in_chain,bf16_after --out $OUT/bench/profile
 XLA_FLAGS="$CMDBUF" run 80 python3 experiments/bench/planner_profile.py --robot go1 --calls 10 \
   --variants default,bf16_after --out $OUT/bench/profile_cmdbuf
-# the evaluation gets what is left: levels 0-4 (600 robots) need ~400 s, 0-2 ~280 s, 0-1 ~200 s, 0 ~150 s
+# the evaluation gets what is left: as many levels as fit (mppi_levels, gpu_setup.sh)
 LEFT=$((CALL_S - (SECONDS - START) - 25))
-if [ $LEFT -ge 400 ]; then L=0-4; elif [ $LEFT -ge 280 ]; then L=0-2; elif [ $LEFT -ge 200 ]; then L=0-1; else L=0; fi
+L=$(mppi_levels $LEFT)
 echo "=== $LEFT s left for the evaluation: levels $L"
 run $LEFT $E --planner mppi --levels $L --out /tmp/ev_mppi_L$L
 keep_eval /tmp/ev_mppi_L$L

@@ -41,6 +41,9 @@ sweep() {
 run() { echo "=== $(date +%T) ${*:2}"; timeout "$1" "${@:2}" 2>&1 | grep -v -i "import warp\|mujoco_warp"; sweep; }
 # keep_eval DIR: archive an evaluation folder (results, plots, level-0 traces only)
 keep_eval() { [ -d "$1" ] && tar rf $OUT/results.tar --exclude="trace_*_L[1-9].npz" -C "$(dirname "$1")" "$(basename "$1")"; }
+# mppi_levels SECONDS: the levels 0-k that a 600-robot MPPI evaluation of the paper protocol
+# finishes in that time (0-4 ~400 s, 0-2 ~280 s, 0-1 ~200 s, 0 ~150 s)
+mppi_levels() { if [ $1 -ge 400 ]; then echo 0-4; elif [ $1 -ge 280 ]; then echo 0-2; elif [ $1 -ge 200 ]; then echo 0-1; else echo 0; fi; }
 # CUDA graphs for whole while loops (the planner's H-step and N-iteration scans run on the
 # device without a host round trip per iteration); used by the planner's command-buffer rows
 CMDBUF="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL --xla_gpu_graph_min_graph_size=1"

@@ -3,7 +3,8 @@
 # tree (tracked files and untracked ones git does not ignore) plus the carried .whl/
 # (~41 MB); with experiments/results/ at 12 MB the total passed 64 MiB on 2026-12-18 and the
 # call was refused before starting. No GPU call reads the CPU result folders, so park them
-# (move them out of the working tree) before the device calls and restore them afterwards.
+# (delete them from the working tree; git keeps them) before the device calls and restore
+# them from git afterwards.
 # Usage (from anywhere in the checkout):
 #   bash experiments/bench/park_results.sh park      # before the first device call
 #   bash experiments/bench/park_results.sh restore   # after the last one (git checkout)

@@ -19,15 +19,11 @@ def nominal_domain(num_joints: int, num_bodies: int) -> DomainParams:
         kd_scale=jnp.ones(num_joints))
 
 
-def draw_uniforms(key: jax.Array, *shapes: tuple[int, ...]) -> list[jax.Array]:
-    """U[0, 1) arrays of the given shapes from ONE draw of ``key``.
-
-    A step needs some twenty small random arrays (DR, spawn, command, motor strength, push);
-    drawn one by one, each ``jax.random`` call is its own chain of threefry kernels, which
-    made up about half of the kernels the env adds to the physics (CPU census, 2026-12-18).
-    One draw cut into pieces gives the same distribution with one chain."""
+def cut(u: jax.Array, *shapes: tuple[int, ...]) -> list[jax.Array]:
+    """Consecutive pieces of the flat vector ``u`` with the given shapes (sizes must add up)."""
     sizes = [int(np.prod(s, dtype=int)) for s in shapes]
-    u = jax.random.uniform(key, (sum(sizes),))
+    if sum(sizes) != u.shape[0]:
+        raise ValueError(f"cut: pieces {shapes} need {sum(sizes)} numbers, u has {u.shape[0]}")
     out, start = [], 0
     for shape, n in zip(shapes, sizes):
         out.append(u[start:start + n].reshape(shape))
@@ -35,15 +31,31 @@ def draw_uniforms(key: jax.Array, *shapes: tuple[int, ...]) -> list[jax.Array]:
     return out
 
 
+def draw_uniforms(key: jax.Array, *shapes: tuple[int, ...]) -> list[jax.Array]:
+    """U[0, 1) arrays of the given shapes from ONE draw of ``key``.
+
+    A step needs some twenty small random arrays (DR, spawn, command, motor strength, push);
+    drawn one by one, each ``jax.random`` call is its own chain of threefry kernels, which
+    made up about half of the kernels the env adds to the physics (CPU census, 2026-12-18).
+    One draw cut into pieces gives the same distribution with one chain."""
+    n = sum(int(np.prod(s, dtype=int)) for s in shapes)
+    return cut(jax.random.uniform(key, (n,)), *shapes)
+
+
 def between(u: jax.Array, lo: float, hi: float) -> jax.Array:
     """Map U[0, 1) numbers linearly onto [lo, hi)."""
     return lo + (hi - lo) * u
 
 
+def _domain_pieces(num_joints: int, num_bodies: int) -> tuple[tuple[int, ...], ...]:
+    """friction, added mass, CoM shift, link mass scales, P and D gain factors."""
+    return (), (), (3,), (num_bodies,), (num_joints,), (num_joints,)
+
+
 def domain_draws(num_joints: int, num_bodies: int) -> tuple[int, ...]:
     """Shape of the U[0, 1) vector that ``domain_from_uniforms`` maps: friction, added mass,
     CoM shift (3), link mass scales (nbody), P and D gain factors (nj each)."""
-    return (5 + num_bodies + 2 * num_joints,)
+    return (sum(int(np.prod(p, dtype=int)) for p in _domain_pieces(num_joints, num_bodies)),)
 
 
 def domain_from_uniforms(u: jax.Array, cfg: RandomizationConfig, num_joints: int,
@@ -55,16 +67,16 @@ def domain_from_uniforms(u: jax.Array, cfg: RandomizationConfig, num_joints: int
     if u.shape != domain_draws(num_joints, num_bodies):
         raise ValueError(f"domain_from_uniforms: u has shape {u.shape}, expected "
                          f"{domain_draws(num_joints, num_bodies)}")
-    nb, nj = num_bodies, num_joints
-    link = between(u[5:5 + nb], *cfg.link_mass_scale)
+    friction, mass, com, link, kp, kd = cut(u, *_domain_pieces(num_joints, num_bodies))
+    link = between(link, *cfg.link_mass_scale)
     link = link.at[0].set(1.0).at[base_body].set(1.0)  # world body and base keep their mass
     return DomainParams(
-        friction=between(u[0], *cfg.friction),
-        added_mass=between(u[1], *cfg.added_base_mass),
-        com_shift=between(u[2:5], -cfg.com_shift, cfg.com_shift),
+        friction=between(friction, *cfg.friction),
+        added_mass=between(mass, *cfg.added_base_mass),
+        com_shift=between(com, -cfg.com_shift, cfg.com_shift),
         link_mass_scale=link,
-        kp_scale=between(u[5 + nb:5 + nb + nj], *cfg.kp_scale),
-        kd_scale=between(u[5 + nb + nj:], *cfg.kd_scale),
+        kp_scale=between(kp, *cfg.kp_scale),
+        kd_scale=between(kd, *cfg.kd_scale),
     )
 
 
