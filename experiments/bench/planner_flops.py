@@ -23,9 +23,9 @@ import jax
 import jax.numpy as jnp
 
 from viploco import model as im
-from viploco.bench.planner_bench import fresh_model
+from viploco.bench.planner_bench import default_planner_model, fresh_model
 from viploco.planning.constraints import constraint_violation
-from viploco.planning.model_adapter import internal_model_planner, robot_limits
+from viploco.planning.model_adapter import robot_limits
 from viploco.planning.mppi import MPPIConfig
 
 
@@ -42,7 +42,7 @@ def main() -> None:
     a = ap.parse_args()
     cfg = MPPIConfig()
     env, _, params = fresh_model(a.robot, im.InternalModelConfig(), jax.random.PRNGKey(0))
-    pm = internal_model_planner()
+    pm = default_planner_model(env.cfg)
     limits = robot_limits(env.spec, env.index)
     B, na = a.batch, env.action_size
     y = im.initial_state(params, B)

@@ -50,7 +50,8 @@ def main() -> None:
     _, y = jax.jit(lambda: im.imagine_augment(
         mp, y0, jnp.zeros((B, env.action_size)), s.obs.proprio, s.obs.depth,
         jnp.ones(B, bool), None, jax.random.PRNGKey(1)))()
-    pm, limits = internal_model_planner(), robot_limits(env.spec, env.index)
+    pm = internal_model_planner(bundle.cfg.ppo.gamma, env.cfg.model_decimation)
+    limits = robot_limits(env.spec, env.index)
     keys = jax.random.split(jax.random.PRNGKey(2), B)
     out = {}
     variants = {p.value: MPPIConfig(matmul_precision=p) for p in MatmulPrecision}

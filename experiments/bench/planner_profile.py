@@ -54,8 +54,7 @@ import jax
 
 from viploco import model as im
 from viploco.bench.common import check_choices, device_name
-from viploco.bench.planner_bench import control_step
-from viploco.planning.model_adapter import internal_model_planner
+from viploco.bench.planner_bench import control_step, default_planner_model
 from viploco.planning.mppi import MatmulPrecision, MPPIConfig, PlannerModel, key_as_noise
 
 _COMP = re.compile(r"^(?:ENTRY\s+)?%?([\w.\-]+)\s.*\{\s*$")
@@ -167,7 +166,7 @@ def keys_in_chain_planner() -> PlannerModel:
     """The internal model's PlannerModel as it was before the step noise was drawn ahead
     (session 7): every model step draws its latent's Gumbel noise from its own key, inside
     the sequential chain. The same plans; kept to measure what drawing ahead saves."""
-    base = internal_model_planner()
+    base = default_planner_model()
 
     def step(params, y, action, key):
         return base.step(params, y, action, base.step_noise(params, key))

@@ -18,6 +18,7 @@ import pytest
 
 from viploco.planning.benchmark import bench_planner
 from viploco.planning.constraints import ConstraintLimits, StateLayout
+from viploco.planning.model_adapter import internal_model_planner
 from viploco.planning.mppi import (
     MatmulPrecision,
     MPPIConfig,
@@ -73,6 +74,7 @@ TOY = PlannerModel(
     com_state=_com,
     policy=lambda p, y, k: 0.5 * jax.random.normal(k, (2,)),   # a poor, noisy policy
     policy_mean=lambda p, y: 0.25 * (p["target"] - y["q"]),    # a cautious mean policy
+    discount=0.99,
 )
 NOISY = dataclasses.replace(TOY, step=_noisy_step)
 # NOISY with its step noise drawn by the planner ahead of the rollouts: the same plans
@@ -161,6 +163,32 @@ def test_rollout_return_hand_value():
     assert float(ret) == pytest.approx(-1.5)
     assert float(viol) == pytest.approx(0.5)                # q2 = 2 > 1.5
     np.testing.assert_allclose(xs[:, 12], [0.0, 1.0, 2.0])
+
+
+def test_return_discount_is_the_configs_else_the_models():
+    p = dict(target=jnp.zeros(2), noise=jnp.float32(0.0))
+    acts = jnp.array([[1.0, 0.0], [2.0, 0.0]])
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    half = dataclasses.replace(TOY, discount=0.5)
+    ret, _, _ = rollout(p, Y0, acts, keys, model=half, limits=_limits(),
+                        cfg=MPPIConfig(horizon=2))
+    assert float(ret) == pytest.approx(-1.5)                # the model's 0.5, as above
+    ret, _, _ = rollout(p, Y0, acts, keys, model=half, limits=_limits(),
+                        cfg=MPPIConfig(horizon=2, discount=1.0))
+    assert float(ret) == pytest.approx(-5.0)                # the config's 1.0: 0 - 1 - 4
+    with pytest.raises(ValueError, match="MPPIConfig.discount"):
+        rollout(p, Y0, acts, keys, model=dataclasses.replace(TOY, discount=None),
+                limits=_limits(), cfg=MPPIConfig(horizon=2))
+
+
+def test_internal_model_discount_is_on_the_value_heads_time_scale():
+    # the value head regresses a λ-return discounted by γ per 50 Hz policy step; a model step
+    # is 5 of them, so the planner's γ per model step is γ^5 (not γ)
+    pm = internal_model_planner(0.99, 5)
+    assert pm.discount == pytest.approx(0.99 ** 5)
+    assert internal_model_planner(0.99, 5) is pm            # cached: no recompilation
+    with pytest.raises(ValueError, match="model_decimation"):
+        internal_model_planner(0.99, 0)
 
 
 def test_latent_expectation_averages_returns_and_takes_max_violation():

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 
 from viploco import model as im
 from viploco.bench.common import device_name, peak_device_memory_bytes
+from viploco.env.config import EnvConfig
 from viploco.env.factory import build_env
 from viploco.planning.model_adapter import internal_model_planner, robot_limits
 from viploco.planning.mppi import (
@@ -43,6 +44,7 @@ from viploco.planning.mppi import (
     plan,
     select_elites,
 )
+from viploco.training.ppo import PPOConfig
 
 
 def _timed(fn, args, repeats: int) -> tuple[float, float]:
@@ -94,6 +96,13 @@ class ControlStep:
     key: jax.Array
 
 
+def default_planner_model(env_cfg: EnvConfig | None = None) -> PlannerModel:
+    """The internal model's PlannerModel at the default PPO γ and ``env_cfg``'s (default:
+    EnvConfig()'s) model decimation; for timing, where the discount changes no kernel."""
+    env_cfg = env_cfg if env_cfg is not None else EnvConfig()
+    return internal_model_planner(PPOConfig().gamma, env_cfg.model_decimation)
+
+
 def control_step(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelConfig,
                  robots: int, seed: int = 0,
                  planner_model: PlannerModel | None = None) -> ControlStep:
@@ -103,7 +112,7 @@ def control_step(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelConfig,
     key, k_init, k_im, k_plan = jax.random.split(jax.random.PRNGKey(seed), 4)
     env, dims, params = fresh_model(robot, model_cfg, k_init)
     limits = robot_limits(env.spec, env.index)
-    pm = internal_model_planner() if planner_model is None else planner_model
+    pm = default_planner_model(env.cfg) if planner_model is None else planner_model
     na = env.action_size
     B = robots
     proprio = jnp.zeros((B, dims.proprio))

@@ -80,7 +80,7 @@ def make_controller(bundle: PolicyBundle, trainer: Any, planner: str,
     decim = env.cfg.model_decimation
     mppi = mppi if mppi is not None else MPPIConfig()
     limits = robot_limits(env.spec, env.index)
-    pm = internal_model_planner()
+    pm = internal_model_planner(trainer.cfg.ppo.gamma, decim)
     params, mparams, norm = bundle.ac_params, bundle.model_params, bundle.normalizer
     na, dx = env.action_size, trainer.com_dim
     H = mppi.horizon
@@ -130,7 +130,10 @@ def make_controller(bundle: PolicyBundle, trainer: Any, planner: str,
         pobs = trainer.policy_obs(norm, env_state, s.feature)
         expert = actor_dist(params, pobs).mean()
         if planner == "mppi":
-            a = s.held_action if direct else expert + s.held_action
+            planned = s.held_action if direct else expert + s.held_action
+            # an env reset since the last model step (still is_first) has no plan of its own
+            # yet: the held action is its previous episode's, so the expert acts alone
+            a = jnp.where(s.is_first[:, None], expert, planned)
         else:
             a = expert
         prev = jnp.where(tick, a, s.prev_action)

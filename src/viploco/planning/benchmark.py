@@ -135,6 +135,7 @@ def synthetic_model(num_joints: int = 12, num_actions: int = 12, hidden: int = 5
         policy=lambda p, y, k: jnp.tanh(_mlp(p["actor"], jnp.concatenate([y["h"], y["x"]])))
         + 0.3 * jax.random.normal(k, (num_actions,)),
         policy_mean=lambda p, y: jnp.tanh(_mlp(p["actor"], jnp.concatenate([y["h"], y["x"]]))),
+        discount=0.95,
     )
     y0 = dict(h=jnp.zeros(hidden), z=jnp.zeros(dz), x=jnp.zeros(dx))
     return model, params, y0

@@ -11,9 +11,12 @@ Choices:
 * A step's randomness is the Gumbel noise of its categorical latent sample
   (``step_noise``): the planner draws a whole call's up front, and a step given the noise
   drawn from a key samples the same latent as ``imagine_step`` with that key.
-* The model's reward is the sum of the 5 policy-step rewards of one model step and its value
-  head regresses the policy-step lambda-return; the planner discounts per model step with
-  ``MPPIConfig.discount`` (paper: 0.99).
+* The model's reward is the (undiscounted) sum of the 5 policy-step rewards of one model
+  step, and its value head regresses the λ-return discounted by PPO's γ per policy step. The
+  planner's return Σ γ^k r_k + γ^H V_H is on the value head's time scale with γ = γ_PPO^5
+  per model step (``PlannerModel.discount``; 0.99^5 ≈ 0.951 by default). The paper's code
+  discounts by 0.99 per model step, which weighs the value tail 0.92 instead of 0.67 at
+  H = 8 (``MPPIConfig.discount`` = 0.99 reproduces it).
 """
 
 from __future__ import annotations
@@ -69,12 +72,19 @@ def _policy_mean(params: im.InternalModelParams, y: im.ModelState) -> jax.Array:
     return im.policy(params, _batch1(y)).mean()[0]
 
 
-@functools.lru_cache(maxsize=1)
-def internal_model_planner() -> PlannerModel:
-    """The (single, cached) PlannerModel over :mod:`viploco.model`; params are its
-    ``InternalModelParams`` (reusing one object avoids recompiling the planner)."""
+@functools.lru_cache(maxsize=8)
+def internal_model_planner(policy_gamma: float, model_decimation: int) -> PlannerModel:
+    """The PlannerModel over :mod:`viploco.model` (params: its ``InternalModelParams``) for a
+    model trained with PPO's ``policy_gamma`` per policy step and ``model_decimation`` policy
+    steps per model step (``PPOConfig.gamma``, ``EnvConfig.model_decimation``): its discount
+    per model step is ``policy_gamma ** model_decimation``. Cached: the same arguments give
+    the same object, which avoids recompiling the planner."""
+    if not 0.0 < policy_gamma <= 1.0 or model_decimation < 1:
+        raise ValueError(f"internal_model_planner needs 0 < policy_gamma <= 1 and "
+                         f"model_decimation >= 1, got {policy_gamma}, {model_decimation}.")
     return PlannerModel(step=_step, reward=_reward, value=_value, com_state=_com,
-                        policy=_policy, policy_mean=_policy_mean, step_noise=_step_noise)
+                        policy=_policy, policy_mean=_policy_mean, step_noise=_step_noise,
+                        discount=float(policy_gamma) ** int(model_decimation))
 
 
 def robot_limits(spec: RobotSpec, index: RobotIndex,

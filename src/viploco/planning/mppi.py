@@ -151,6 +151,10 @@ class PlannerModel:
     noise of a whole call at once, before any rollout (the step keys are common to all
     candidates), which keeps the random-number kernels out of the sequential chain of
     model steps."""
+    discount: float | None = None
+    """γ per model step with which ``value`` is the discounted tail of the rewards
+    (``reward`` at each step): the return Σ γ^k r_k + γ^H V_H uses it unless
+    ``MPPIConfig.discount`` is set. None: the model does not say (then the config must)."""
 
 
 class MatmulPrecision(enum.Enum):
@@ -220,8 +224,13 @@ class MPPIConfig:
     actor's rollouts are near-deterministic, or the Gaussian samples barely explore."""
     std_max: float = 2.0
     """Upper clip of σ."""
-    discount: float = 0.99
-    """γ of the return Σ γ^k r_k + γ^H V_H."""
+    discount: float | None = None
+    """γ per model step of the return Σ γ^k r_k + γ^H V_H. None: the model's own
+    (``PlannerModel.discount``), the one its value head was trained with — for the internal
+    model, PPO's γ per 50 Hz policy step to the power of the 5 policy steps of a model step
+    (0.99^5 ≈ 0.951), so that the sum and the value tail share one time scale. The paper's code
+    uses 0.99 per model step; pass it here to reproduce that (it weighs V_H 0.92 instead of
+    0.67 at H = 8)."""
     latent_samples: int = 1
     """Step-key sequences per candidate; returns are averaged over them (footnote of Alg. 2)."""
     use_constraints: bool = True
@@ -279,8 +288,21 @@ class MPPIConfig:
             raise ValueError(f"MPPIConfig.init_std_floor must be >= 0, got {self.init_std_floor}.")
         if self.temperature < 0 or self.infeasible_temperature < 0:
             raise ValueError("MPPIConfig temperatures must be >= 0.")
-        if not 0.0 < self.discount <= 1.0:
-            raise ValueError(f"MPPIConfig.discount must be in (0, 1], got {self.discount}.")
+        if self.discount is not None and not 0.0 < self.discount <= 1.0:
+            raise ValueError(f"MPPIConfig.discount must be None or in (0, 1], got "
+                             f"{self.discount}.")
+
+
+def return_discount(cfg: MPPIConfig, model: PlannerModel) -> float:
+    """γ per model step of the planner's return: ``cfg.discount``, else the model's."""
+    gamma = cfg.discount if cfg.discount is not None else model.discount
+    if gamma is None:
+        raise ValueError("MPPIConfig.discount is None and the PlannerModel gives no discount: "
+                         "set PlannerModel.discount to the γ per step its value head was "
+                         "trained with, or pass MPPIConfig(discount=...).")
+    if not 0.0 < gamma <= 1.0:
+        raise ValueError(f"PlannerModel.discount must be in (0, 1], got {gamma}.")
+    return float(gamma)
 
 
 @struct.dataclass
@@ -414,6 +436,8 @@ def _rollout(params: Params, y0: ModelState, actions: jax.Array, step_noise: Any
     if cfg.score_after_rollout:
         return _rollout_then_score(params, y0, actions, step_noise, model, limits, cfg)
 
+    gamma = return_discount(cfg, model)
+
     def body(carry, inp):
         y, disc, ret, viol = carry
         a, n = inp
@@ -421,7 +445,7 @@ def _rollout(params: Params, y0: ModelState, actions: jax.Array, step_noise: Any
         y1 = model.step(params, y, a, n)
         x1 = model.com_state(y1)
         v = constraint_violation(x1, a, limits)
-        return (y1, disc * cfg.discount, ret + disc * r, viol + v), x1
+        return (y1, disc * gamma, ret + disc * r, viol + v), x1
 
     init = (y0, jnp.float32(1.0), jnp.float32(0.0), jnp.float32(0.0))
     (y_h, disc_h, ret, viol), xs = jax.lax.scan(body, init, (actions, step_noise),
@@ -449,9 +473,11 @@ def _rollout_then_score(params: Params, y0: ModelState, actions: jax.Array,
     x1 = jax.vmap(model.com_state)(ys)
     v = jax.vmap(constraint_violation, in_axes=(0, 0, None))(x1, actions, limits)
 
+    gamma = return_discount(cfg, model)
+
     def accumulate(carry, rv):
         disc, ret, viol = carry
-        return (disc * cfg.discount, ret + disc * rv[0], viol + rv[1]), None
+        return (disc * gamma, ret + disc * rv[0], viol + rv[1]), None
 
     init = (jnp.float32(1.0), jnp.float32(0.0), jnp.float32(0.0))
     # H scalar steps, unrolled: straight-line code that XLA fuses, not a loop in the chain.
