@@ -191,3 +191,24 @@ def test_auto_reset_selects_the_integration_state_only():
     # the two differ where they may: env 1's poses right after its reset (before any physics)
     assert not np.array_equal(np.asarray(ref_xpos[0, 1]), np.asarray(got_xpos[0, 1]))
     np.testing.assert_array_equal(np.asarray(ref_xpos[1:]), np.asarray(got_xpos[1:]))
+
+
+def test_lag_termination_waits_out_its_grace_after_a_reset_or_resample():
+    """At level >= 4 an episode ends when v_x lags the command by > 1.5 m/s, but not within
+    lag_grace_s (1 s) of its start or of a command resample: Cassie, spawned at rest with a
+    2.5 m/s command, lags by 2.5 m/s at once."""
+    from viploco.env.factory import build_env
+
+    env = build_env("cassie", "rough_flat", cfg=EnvConfig(
+        randomization=RandomizationConfig(enabled=False)), level=5, curriculum=False)
+    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 3))
+    s = s.replace(info=s.info.replace(command=jnp.tile(jnp.array([2.5, 0.0, 0.0]), (3, 1))))
+    grace = env.lag_grace_steps
+    assert grace == 50 and env.resample_steps == 500
+    # step counts before the step: an episode's first step (1 step since its start), the
+    # first step past the grace (50), and the step after a resample boundary (1 since it;
+    # the command there is still the 2.5 m/s set above, resampled only at the boundary)
+    s = s.replace(info=s.info.replace(step=jnp.array([0, grace - 1, env.resample_steps])))
+    s1 = jax.jit(jax.vmap(env.step, in_axes=(0, 0, None)))(
+        s, jnp.zeros((3, env.action_size)), False)
+    assert np.asarray(s1.terminated).tolist() == [False, True, False]

@@ -118,9 +118,10 @@ def test_apply_physics_writes_each_foots_nearest_boxes():
 
 
 def test_episode_start_feet_are_the_home_pose_feet():
-    """At step 0 ``geom_xpos`` is stale (no physics yet); the env places the home-pose foot
-    offsets with the base pose. With DR off (q = q0 = home), that is exact kinematics. Later
-    steps use the last substep's ``geom_xpos``."""
+    """At an episode's first state (simulated time 0) ``geom_xpos`` is stale (no physics
+    yet); the env places the home-pose foot offsets with the base pose. With DR off (q = q0 =
+    home), that is exact kinematics. Later states use the last substep's ``geom_xpos``. The
+    time marks the first state, not the step count, which training starts at random steps."""
     cfg = EnvConfig(randomization=RandomizationConfig(enabled=False))
     env = build_env("go1", "stairs_up", cfg=cfg)
     s = jax.jit(env.reset)(jax.random.PRNGKey(3))
@@ -131,7 +132,11 @@ def test_episode_start_feet_are_the_home_pose_feet():
     np.testing.assert_allclose(np.asarray(feet_now(s)), d.geom_xpos[env.index.foot_geoms],
                                atol=1e-5)
     fake = jnp.arange(m.ngeom * 3, dtype=jnp.float32).reshape(m.ngeom, 3)
-    later = s.replace(data=s.data.replace(geom_xpos=fake), info=s.info.replace(step=jnp.int32(7)))
+    random_start = s.replace(data=s.data.replace(geom_xpos=fake),
+                             info=s.info.replace(step=jnp.int32(7)))
+    np.testing.assert_allclose(np.asarray(feet_now(random_start)),
+                               d.geom_xpos[env.index.foot_geoms], atol=1e-5)
+    later = random_start.replace(data=random_start.data.replace(time=jnp.float32(0.14)))
     np.testing.assert_array_equal(np.asarray(feet_now(later)),
                                   np.asarray(fake[env.index.foot_geoms]))
 

@@ -226,10 +226,23 @@ def test_ppo_update_is_deterministic_and_reports_metrics(params):
     assert m["loss"] == pytest.approx(combined, rel=1e-5, abs=1e-6)
     assert float(new_opt_state.hyperparams["learning_rate"]) == pytest.approx(float(new_lr))
     assert m["lr"] == pytest.approx(float(new_lr))
-    # 8 steps of the adaptive rule from 3e-3: lr = 3e-3 * 1.5^k with |k| <= 8.
+    # 8 minibatch steps, the adaptive rule on all but the first: lr = 3e-3 * 1.5^k, |k| <= 7.
     k = np.log(float(new_lr) / 3e-3) / np.log(1.5)
-    assert abs(k - round(k)) < 1e-3 and abs(k) <= 8
+    assert abs(k - round(k)) < 1e-3 and abs(k) <= 7
     assert _max_abs_diff(new_params, params) > 0
+
+
+def test_first_minibatch_step_keeps_the_learning_rate(params):
+    # one epoch of one minibatch: the only KL estimate compares the rollout policy with
+    # itself (0), which the rule would read as "raise the rate"; the update keeps it
+    cfg = dataclasses.replace(BANDIT_PPO, num_epochs=1, num_minibatches=1)
+    opt_state = make_ppo_optimizer(cfg).init(params)
+    lr = jnp.float32(cfg.learning_rate)
+    # a function of its own: a jit of bandit_iteration's function would share its cache
+    once = jax.jit(lambda *a: bandit_iteration.__wrapped__(*a, cfg))
+    *_, new_lr, _, metrics = once(params, opt_state, lr, jax.random.PRNGKey(3))
+    assert float(metrics["approx_kl"]) == pytest.approx(0.0, abs=1e-6)
+    assert float(new_lr) == pytest.approx(cfg.learning_rate)
 
 
 def test_ppo_update_rejects_indivisible_batch(params):

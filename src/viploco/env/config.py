@@ -78,6 +78,11 @@ class TerminationConfig:
     lag_velocity: float = 1.5
     """At level > 3, v_x lagging the command by more than this ends the episode [m/s]."""
     lag_min_level: int = 4
+    lag_grace_s: float = 1.0
+    """No lag termination in the first this-many seconds after a reset or a command resample
+    [s]: the robot starts near rest, and Cassie's commands reach 2.8 m/s, so without it any
+    command above ~2 m/s ended an episode on its first step. The fact sheet's rule has no
+    grace; 0 reproduces it."""
     max_speed: float = 1000.0
     """Any generalised velocity (base m/s and rad/s, joint rad/s) above this in magnitude, or
     a non-finite state, means the physics diverged (MJX has no MuJoCo-style bad-qacc reset):
@@ -118,6 +123,8 @@ class EnvConfig:
             raise ValueError("EnvConfig.model_decimation must be >= 1")
         if self.episode_length_s <= 0:
             raise ValueError("EnvConfig.episode_length_s must be > 0")
+        if self.termination.lag_grace_s < 0:
+            raise ValueError("EnvConfig.termination.lag_grace_s must be >= 0 [s]")
 
     @property
     def episode_steps(self) -> int:

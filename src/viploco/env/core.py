@@ -105,6 +105,7 @@ class LocomotionEnv:
         self.episode_steps = cfg.episode_steps
         self.push_steps = max(1, int(round(cfg.randomization.push_interval_s / physics.policy_dt)))
         self.resample_steps = max(1, int(round(s.commands.resample_s / physics.policy_dt)))
+        self.lag_grace_steps = int(round(cfg.termination.lag_grace_s / physics.policy_dt))
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -251,6 +252,9 @@ class LocomotionEnv:
         level = self.terrain.level(info.terrain)
         lagging = ((command[0] > 0) & (lin_vel[0] - command[0] < -t.lag_velocity)) | (
             (command[0] < 0) & (lin_vel[0] - command[0] > t.lag_velocity))
+        # steps since the episode began or the command was last resampled (both reset it)
+        since_command = step_no % self.resample_steps
+        lagging = lagging & (since_command >= self.lag_grace_steps)
         # a blown-up simulation (non-finite qpos, absurd or NaN qvel) ends the episode like a
         # fall; its other reward terms (squared accelerations: ~1e21 per step in a Cassie run)
         # would reach the returns and overflow the value loss
@@ -323,11 +327,13 @@ class LocomotionEnv:
 
     def _feet_now(self, state: EnvState) -> jax.Array:
         """(nf, 3) world foot positions at the start of a step [m]: the last substep's
-        kinematics, or at an episode's first step (no physics yet: ``geom_xpos`` is stale)
-        the home-pose offsets placed with the base pose."""
+        kinematics, or at an episode's first state (simulated time 0: no physics yet, so
+        ``geom_xpos`` is stale) the home-pose offsets placed with the base pose. The time, not
+        ``info.step``, marks the first state: training may start an episode's step count
+        anywhere (``TrainConfig.random_initial_step``)."""
         qpos = state.data.qpos
         home = qpos[0:3] + self.c.foot_home_offset @ quat_to_rot(qpos[3:7]).T
-        return jnp.where(state.info.step == 0, home, state.data.geom_xpos[self.c.foot_geoms])
+        return jnp.where(state.data.time == 0, home, state.data.geom_xpos[self.c.foot_geoms])
 
     def _body_contacts(self, data: mjx.Data, forces: jax.Array,
                        terrain: Any) -> tuple[jax.Array, jax.Array]:

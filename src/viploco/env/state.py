@@ -90,7 +90,7 @@ class EnvState:
     """Full state of one env."""
 
     data: mjx.Data
-    """MJX physics state. At an episode's first state (``info.step == 0``: from ``reset`` or
+    """MJX physics state. At an episode's first state (``time == 0``: from ``reset`` or
     an auto-reset) only its integration state (qpos, qvel, ...; ``physics.INTEGRATION_STATE``)
     is the episode's: no forward pass has run, so the derived fields (poses, contacts) are
     placeholders or the last episode's until the first step recomputes them."""

@@ -55,6 +55,10 @@ class TrainConfig:
     the buffer holds a full sequence."""
     feature: Annotated[ModelFeature, tyro.conf.EnumChoicesFromValues] = (
         ModelFeature.H_AND_IMAGINED)
+    random_initial_step: bool = True
+    """Start each env's first episode at a uniformly random step of its time limit (as
+    rsl_rl's ``init_at_random_ep_len``): the envs' time-outs then spread over the iterations
+    instead of all falling in the same one every episode length. False: every env at step 0."""
     log_every: int = 1
     checkpoint_every: int = 50
     """Iterations between checkpoints (and one at the end)."""

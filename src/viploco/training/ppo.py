@@ -14,6 +14,8 @@ minibatch; ``lr /= 1.5`` if ``kl > 2 * desired_kl``, ``lr *= 1.5`` if ``kl < des
 clamped to ``[min_lr, max_lr]``, and the step uses the new rate. Unlike rsl_rl (closed-form
 Gaussian KL from stored means/stds) the KL is the low-variance sample estimate
 ``E[(r - 1) - log r]`` from the stored log-probs, so the batch needs no old means/stds.
+The update's first minibatch step keeps the rate: its parameters are still the rollout's, so
+its KL is 0 up to float noise and would always raise the rate ×1.5 (rsl_rl skips KL = 0).
 """
 
 from __future__ import annotations
@@ -288,10 +290,12 @@ def ppo_update(
     optimizer = make_ppo_optimizer(cfg)
     grad_fn = jax.grad(ppo_loss, has_aux=True)
 
-    def minibatch_step(carry, minibatch: PPOBatch):
+    def minibatch_step(carry, inp: tuple[PPOBatch, Array]):
         params, opt_state, lr = carry
+        minibatch, first = inp
         grads, metrics = grad_fn(params, minibatch, cfg)
-        lr = adapt_learning_rate(lr, metrics["approx_kl"], cfg)
+        # the first step's KL compares the rollout policy with itself: no signal
+        lr = jnp.where(first, lr, adapt_learning_rate(lr, metrics["approx_kl"], cfg))
         opt_state = opt_state._replace(
             hyperparams={**opt_state.hyperparams, "learning_rate": lr}
         )
@@ -300,7 +304,8 @@ def ppo_update(
         metrics = dict(metrics, grad_norm=_global_norm(grads))
         return (params, opt_state, lr), metrics
 
-    def epoch(carry, epoch_key: Array):
+    def epoch(carry, inp: tuple[Array, Array]):
+        epoch_key, epoch_index = inp
         perm = jax.random.permutation(epoch_key, n)
         minibatches = jax.tree.map(
             lambda x: jnp.take(x, perm, axis=0).reshape(
@@ -308,11 +313,13 @@ def ppo_update(
             ),
             batch,
         )
-        return jax.lax.scan(minibatch_step, carry, minibatches)
+        first = (epoch_index == 0) & (jnp.arange(cfg.num_minibatches) == 0)
+        return jax.lax.scan(minibatch_step, carry, (minibatches, first))
 
     lr = jnp.asarray(lr, dtype=jnp.float32)
     (params, opt_state, lr), metrics = jax.lax.scan(
-        epoch, (params, opt_state, lr), jax.random.split(key, cfg.num_epochs)
+        epoch, (params, opt_state, lr),
+        (jax.random.split(key, cfg.num_epochs), jnp.arange(cfg.num_epochs)),
     )
     metrics = jax.tree.map(jnp.mean, metrics)
     metrics["lr"] = lr

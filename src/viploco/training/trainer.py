@@ -129,6 +129,13 @@ class Trainer:
                 f"ppo.steps_per_env ({T}) must be a multiple of env.model_decimation "
                 f"({self.decim}) so that every rollout starts on a model step")
         self.model_steps = T // self.decim
+        model_dt = e.dt * self.decim
+        if abs(cfg.model.dt - model_dt) > 1e-9:
+            raise ValueError(
+                f"model.dt ({cfg.model.dt} s) is not the env's model step ({model_dt:g} s = "
+                f"policy step {e.dt:g} s x model_decimation {self.decim}): "
+                f"the rigid-body prior would integrate the wrong step; pass --model.dt "
+                f"{model_dt:g}")
         shapes = e.observation_shapes()
         self.num_actions = e.action_size
         self.use_model = cfg.train.feature is not ModelFeature.NONE
@@ -157,8 +164,11 @@ class Trainer:
     def init(self, key: Array) -> TrainState:
         cfg, e = self.cfg, self.env
         B = cfg.train.num_envs
-        k_env, k_ac, k_model, key = jax.random.split(key, 4)
+        k_env, k_ac, k_model, k_step, key = jax.random.split(key, 5)
         env_state = jax.jit(jax.vmap(e.reset))(jax.random.split(k_env, B))
+        if cfg.train.random_initial_step:
+            steps = jax.random.randint(k_step, (B,), 0, e.episode_steps, jnp.int32)
+            env_state = env_state.replace(info=env_state.info.replace(step=steps))
         ac = init_actor_critic(k_ac, self.net_cfg, self.obs_dims)
         model_params = model_opt = buffer = None
         if self.use_model:
@@ -285,7 +295,10 @@ class Trainer:
                           done=nxt.terminated, trunc=nxt.truncated,
                           lin_vel=env_state.obs.privileged[:, :3], metrics=nxt.metrics,
                           proprio_raw=env_state.obs.proprio, priv_raw=env_state.obs.privileged)
-                return (nxt, feat, first_next | done, r_sum + nxt.reward, a0, a0_mean), tr
+                # a model step's reward is its own episode's: an env reset inside the model
+                # step stops adding (the new episode's rewards are not this transition's)
+                r_sum = r_sum + jnp.where(first_next, 0.0, nxt.reward)
+                return (nxt, feat, first_next | done, r_sum, a0, a0_mean), tr
 
             zeros_a = jnp.zeros((B, self.num_actions))
             c0 = (env_state, feat, jnp.zeros((B,), bool), jnp.zeros((B,)), zeros_a, zeros_a)
