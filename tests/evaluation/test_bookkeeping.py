@@ -53,6 +53,7 @@ def test_goal_before_failure_is_success_and_timeout_is_failure():
     np.testing.assert_allclose(np.asarray(t.distance), [4.1, 3.8, 2.5])
     m = summarize(t, dt=0.02)
     assert m["success_rate"] == pytest.approx(1 / 3)
+    assert m["success_no_fall_rate"] == 0.0                 # env 0 fell after its goal
     assert m["fall_rate"] == pytest.approx(2 / 3)
     assert m["timeout_rate"] == pytest.approx(1 / 3)
     assert m["unfinished_rate"] == 0.0
@@ -129,3 +130,13 @@ def test_chunk_length_divides_the_rollout():
     assert chunk_length(37) == 37        # no divisor: one chunk (no progress in between)
     for n in (1000, 120, 30, 37, 7):
         assert n % chunk_length(n) == 0
+
+
+def test_eval_config_rejects_repeated_cells():
+    from viploco.evaluation.evaluate import EvalConfig
+    from viploco.terrain.types import TerrainType
+
+    with pytest.raises(ValueError, match="levels .* repeats"):
+        EvalConfig(levels=(3, 3))
+    with pytest.raises(ValueError, match="terrains .* repeats"):
+        EvalConfig(terrains=(TerrainType.CLIMB, TerrainType.CLIMB))

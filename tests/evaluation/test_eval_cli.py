@@ -32,6 +32,14 @@ def test_eval_smoke_with_planner(smoke_run, tmp_path):
     meta = data["metadata"]
     assert meta["command"] == "viploco-eval" and meta["args"]["planner"] == "mppi"
     assert meta["created_utc"] and meta["devices"] and meta["jax_version"]
+    # ... the policy (label from its config, the bundle's iteration: 3), the planner's
+    # resolved discount (the value head's 0.99^5), the commit and whether it is the paper's
+    # protocol (a smoke run is not)
+    assert row["method"] == "vip-loco (variational)"
+    assert meta["bundle_iteration"] == 3 and meta["policy_feature"] == "h_and_imagined"
+    assert meta["planner_discount"] == pytest.approx(0.99 ** 5)
+    assert meta["paper_protocol"] is False and meta["git_commit"]
+    assert "success_no_fall_rate" in row
 
 
 def test_eval_errors(smoke_run, tmp_path, capsys):

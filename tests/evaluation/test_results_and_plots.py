@@ -1,6 +1,7 @@
 """results.json / results.csv round trip, trace files, and the Fig. 4 / Fig. 5 plots
 on synthetic data (no env)."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -17,7 +18,13 @@ from viploco.evaluation.evaluate import (
     save_trace,
     write_results,
 )
-from viploco.evaluation.plots import aggregate, line_label, plot_com_prediction, plot_success_return
+from viploco.evaluation.plots import (
+    aggregate,
+    line_label,
+    plot_com_prediction,
+    plot_success_return,
+    prediction_series,
+)
 from viploco.terrain.tiles import from_boxes
 from viploco.terrain.types import TerrainType
 
@@ -131,6 +138,27 @@ def test_trace_round_trip(tmp_path):
         0.02, 5, True, False)
     assert int(back.terrain.level) == 5
     assert load_trace(save_trace(_synthetic_trace(False), tmp_path / "p.npz")).predicted_com is None
+
+
+def test_held_predictions_land_where_they_were_aimed():
+    # a perfect predictor that, like the VIP-Loco controller, predicts at its model ticks
+    # (every 5 steps) and holds the prediction in between: the plotted series must equal
+    # the actual height exactly (reading every held entry as fresh drew a staircase that
+    # lagged by up to 4 steps, 5 cm on this climb)
+    tr = _synthetic_trace(False)
+    z, stride, horizon = tr.base_height, 5, 4
+    steps = z.shape[0]
+    pred = np.zeros((steps, horizon + 1, 36))
+    for t in range(steps):
+        t0 = t - t % stride                                   # the last tick
+        for k in range(horizon + 1):
+            pred[t, k, 2] = z[min(t0 + k * stride, steps - 1)]
+    tr = dataclasses.replace(tr, predicted_com=pred)
+    for k in (1, horizon):
+        times, heights = prediction_series(tr, k)
+        idx = np.rint(times / tr.dt).astype(int)
+        np.testing.assert_allclose(heights, z[idx], atol=1e-12)
+        assert times[0] == pytest.approx(k * stride * tr.dt) and np.all(np.diff(times) > 0)
 
 
 def test_plot_com_prediction_writes_png(tmp_path):

@@ -29,3 +29,20 @@ def test_model_dt_must_be_the_envs_model_step():
     bad = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, dt=0.2))
     with pytest.raises(ValueError, match=r"model.dt \(0.2 s\).*--model.dt 0.1"):
         Trainer(bad)
+
+
+def test_method_label_names_what_the_config_trains():
+    from viploco.model.config import Objective
+    from viploco.training.config import ModelFeature, method_label
+
+    cfg = smoke_preset("go1")
+
+    def label(feature, objective=Objective.VARIATIONAL):
+        return method_label(dataclasses.replace(
+            cfg, train=dataclasses.replace(cfg.train, feature=feature),
+            model=dataclasses.replace(cfg.model, objective=objective)))
+
+    assert label(ModelFeature.H_AND_IMAGINED) == "vip-loco (variational)"
+    assert label(ModelFeature.H_AND_IMAGINED, Objective.CONSISTENCY) == "vip-loco (consistency)"
+    assert label(ModelFeature.H_ONLY) == "wmp"            # not merged with VIP-Loco in Fig. 4
+    assert label(ModelFeature.NONE) == "ppo (blind)"

@@ -9,9 +9,11 @@ Examples::
 Writes ``DIR/results.json`` and ``DIR/results.csv`` (rows: robot, method, planner, terrain,
 level, episodes, success_rate, mean_return, ...), ``DIR/success_return.png`` (Fig. 4 style;
 pass several results files to ``python -m viploco.evaluation.plots`` to overlay methods),
-``DIR/com_prediction.png`` (Fig. 5 style, planner only) and, with ``--video``, an mp4 of one
-episode. Success = the base passes the tile's goal x (beyond its obstacles) before any failure
-termination within the episode (timeout before the goal = failure).
+``DIR/com_prediction.png`` (Fig. 5 style, planner only; the first climb cell when climb is
+evaluated, else the first cell) and, with ``--video``, an mp4 of that episode. Success = the
+base passes the tile's goal x (beyond its obstacles) before any failure termination within
+the episode (timeout before the goal = failure); ``success_no_fall_rate`` also requires no
+fall after the goal. The ``method`` label comes from the policy's config (vip-loco, wmp, ppo).
 
 By default every (terrain, level) cell runs in ONE compiled rollout of terrains x levels x
 episodes parallel envs (paper preset: 6 x 10 x 20 = 1200); ``--no-batch-cells`` runs one
@@ -152,8 +154,41 @@ def check_args(args: EvalArgs) -> tuple[bool, tuple[Any, ...], tuple[int, ...]]:
     return smoke, terrains, levels
 
 
+def _figure_trace(rows: list[dict[str, Any]], trace_dir: Path) -> Path | None:
+    """The trace for the Fig. 5 plot and the video: the first climb cell's if there is one
+    (the paper's Fig. 5 shows climb), else the first cell's."""
+    with_trace = [r for r in rows if "trace" in r]
+    if not with_trace:
+        return None
+    climb = [r for r in with_trace if r["terrain"] == "climb"]
+    return trace_dir / (climb or with_trace)[0]["trace"]
+
+
+def bundle_iteration(path: Path) -> int | None:
+    """The training iteration a policy bundle was exported at (its marker file), if known."""
+    import json
+
+    from viploco.training.export import BUNDLE_MARKER
+
+    try:
+        return int(json.loads((Path(path) / BUNDLE_MARKER).read_text())["iteration"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def planner_discount(exp_cfg: Any, mppi: MPPIConfig) -> float:
+    """γ per model step that the planner's return uses for this policy (see
+    ``MPPIConfig.discount``)."""
+    from viploco.planning.model_adapter import internal_model_planner
+    from viploco.planning.mppi import return_discount
+
+    pm = internal_model_planner(exp_cfg.ppo.gamma, exp_cfg.env.model_decimation)
+    return return_discount(mppi, pm)
+
+
 def run(args: EvalArgs) -> Path:
     from viploco.evaluation.evaluate import (
+        DEFAULT_TERRAINS,
         EvalConfig,
         eval_devices,
         evaluate,
@@ -162,6 +197,7 @@ def run(args: EvalArgs) -> Path:
     )
     from viploco.evaluation.plots import plot_com_prediction, plot_success_return
     from viploco.evaluation.policies import make_controller
+    from viploco.training.config import method_label
     from viploco.training.export import load_policy
 
     smoke, terrains, levels = check_args(args)
@@ -178,7 +214,14 @@ def run(args: EvalArgs) -> Path:
         env_cfg = dataclasses.replace(env_cfg, physics=dataclasses.replace(
             env_cfg.physics, collide_penalty_bodies=True, collide_termination_bodies=True))
     cfg = EvalConfig(terrains=terrains, levels=levels, episodes=episodes, seed=args.seed,
-                     env=env_cfg, batch_cells=args.batch_cells)
+                     env=env_cfg, tiles=bundle.cfg.tiles, batch_cells=args.batch_cells)
+    # the paper's protocol in full, or a variation of it (fewer episodes, levels, ...)
+    paper_protocol = (set(terrains) == set(DEFAULT_TERRAINS) and levels == tuple(range(10))
+                      and episodes >= 20 and episode_s == PAPER_EPISODE_S)
+    if not smoke and not paper_protocol:
+        print("note: --preset paper with other terrains, levels, episodes (< 20) or episode "
+              "length than the paper's protocol; results.json records paper_protocol: false",
+              flush=True)
     parallel = len(terrains) * len(levels) * episodes if args.batch_cells else episodes
     # Candidates' model states are live one horizon step at a time (a forward scan keeps only
     # its carry): candidates x (deter + stoch) floats x ~8 for the GRU/head intermediates.
@@ -207,8 +250,7 @@ def run(args: EvalArgs) -> Path:
         print(f"{row['terrain']:>12s} level {row['level']}: success {row['success_rate']:.2f} "
               f"return {row['mean_return']:.2f} ({row['episodes']} episodes)", flush=True)
 
-    method = f"vip-loco ({bundle.cfg.model.objective.value})" if bundle.model_params is not None \
-        else "ppo (blind)"
+    method = method_label(bundle.cfg)
     label = args.planner
     if args.planner == "mppi" and args.plan_application != PlanApplication.RESIDUAL:
         label = f"mppi-{args.plan_application.value}"
@@ -216,13 +258,18 @@ def run(args: EvalArgs) -> Path:
                     on_row=on_row)
     meta = run_metadata(  # time, versions, devices, the resolved eval config, the CLI args
         cfg, command="viploco-eval", args=args, checkpoint=str(ckpt), preset=args.preset,
+        paper_protocol=paper_protocol, bundle_iteration=bundle_iteration(ckpt),
+        policy_feature=bundle.cfg.train.feature.value,
+        model_objective=bundle.cfg.model.objective.value,
+        planner_discount=(planner_discount(bundle.cfg, mppi) if args.planner == "mppi"
+                          else None),
         mppi=dataclasses.asdict(mppi), episode_s=episode_s, batch_cells=args.batch_cells,
         plan_application=args.plan_application.value,
         physics=dataclasses.asdict(env_cfg.physics))
     write_results(rows, out, meta)
     plot_success_return([out / "results.json"], out / "success_return.png",
                         title=f"{args.robot}: {method}, planner {label}")
-    trace = out / "traces" / rows[0]["trace"] if rows and "trace" in rows[0] else None
+    trace = _figure_trace(rows, out / "traces")
     if trace is not None and args.planner == "mppi":
         plot_com_prediction(trace, out / "com_prediction.png")
     if args.video and trace is not None:

@@ -35,6 +35,9 @@ the first episode (``metrics['episode/distance']``). **Fall rate**: fraction of 
 episodes that ended by a failure termination (``terminated``: body contact, flipped,
 falling fast, lagging the command at level >= 4, a diverged simulation) — whether or not the
 goal had been reached before. **Timeout rate**: fraction that ended by the time limit.
+**Success without a fall** (``success_no_fall_rate``): the stricter reading, episodes that
+reached the goal and did not end by a failure termination afterwards (a robot that keeps
+walking past the goal may still fall, e.g. at the 15 s push); Fig. 4 plots ``success_rate``.
 """
 
 from __future__ import annotations
@@ -65,7 +68,7 @@ from viploco.env.config import EnvConfig
 from viploco.env.core import LocomotionEnv
 from viploco.env.factory import build_env, terrain_name
 from viploco.env.state import EnvState
-from viploco.env.tile_terrain import TileTerrainHooks
+from viploco.env.tile_terrain import TileTerrainConfig, TileTerrainHooks
 from viploco.evaluation.controller import PREDICTED_COM, Controller
 from viploco.terrain.tiles import Terrain, TerrainConfig, generate
 from viploco.terrain.types import NUM_LEVELS, TerrainType
@@ -104,12 +107,18 @@ class EvalConfig:
     command_vx: float = 0.6
     """Fixed forward command [m/s] (yaw: heading mode towards 0 on tiles)."""
     seed: int = 0
-    """Cell keys are fold_in(PRNGKey(seed), type, level): a cell's result does not depend on
-    which other cells are run."""
+    """Cell keys are fold_in(PRNGKey(seed), type, level): a cell's tiles, first states and
+    env noise (motor strength, pushes) do not depend on which other cells run. A controller
+    that draws random numbers (MPPI, the internal model's latent samples) draws them for the
+    whole rollout, so in batched mode its samples for a cell do depend on the batch."""
     max_steps: int | None = None
     """Policy steps per cell; None = the env's episode length (every first episode ends)."""
     env: EnvConfig = EnvConfig()
     """Base env config (its ``fixed_command`` is replaced by (command_vx, 0))."""
+    tiles: TileTerrainConfig = TileTerrainConfig()
+    """Tile terrain (geometry, goal placement, depth camera, scan dots) of the policy's
+    training (``ExperimentConfig.tiles``); the evaluation sets the type and level of each
+    cell and switches the curriculum off on top of it."""
 
     def __post_init__(self) -> None:
         if not self.terrains:
@@ -121,6 +130,12 @@ class EvalConfig:
                                  "names)")
         if not self.levels:
             raise ValueError("EvalConfig.levels is empty; give at least one level")
+        for name in ("terrains", "levels"):
+            vals = list(getattr(self, name))
+            if len(set(vals)) != len(vals):
+                raise ValueError(f"EvalConfig.{name} {vals} repeats an entry: each cell is "
+                                 "run once (repeated cells would overwrite each other's "
+                                 "traces and count as extra seeds)")
         bad = [lv for lv in self.levels if not 0 <= int(lv) < NUM_LEVELS]
         if bad:
             raise ValueError(f"EvalConfig.levels {bad} outside 0..{NUM_LEVELS - 1}")
@@ -230,6 +245,7 @@ def summarize(tally: EpisodeTally, dt: float) -> dict[str, float]:
     ret = t.episode_return.astype(np.float64)
     return {
         "success_rate": float(np.mean(t.success)),
+        "success_no_fall_rate": float(np.mean(t.success & ~t.terminated)),
         "mean_return": float(np.mean(ret)),
         "std_return": float(np.std(ret)),
         "mean_distance": float(np.mean(t.distance)),
@@ -249,7 +265,10 @@ class EpisodeTrace:
     """Env 0's first episode (host numpy arrays), for Fig. 5 plots and videos.
 
     State index t is policy time t * dt (t = 0: the first state). ``predicted_com[t]`` is
-    the controller's prediction made at time t for times t + k * prediction_stride.
+    the controller's latest prediction at time t, for times t0 + k * prediction_stride where
+    t0 <= t is when it was made: the VIP-Loco controller predicts at its model ticks (t0 a
+    multiple of prediction_stride) and holds the prediction in between
+    (:func:`viploco.evaluation.plots.prediction_series` reads the fresh entries).
     """
 
     qpos: np.ndarray
@@ -319,6 +338,7 @@ class CellResult:
 
     episodes: int
     success_rate: float
+    success_no_fall_rate: float
     mean_return: float
     std_return: float
     mean_distance: float
@@ -333,6 +353,7 @@ class CellResult:
     def metrics(self) -> dict[str, float | int]:
         """The scalar fields, for a results row."""
         return {"episodes": self.episodes, "success_rate": self.success_rate,
+                "success_no_fall_rate": self.success_no_fall_rate,
                 "mean_return": self.mean_return, "std_return": self.std_return,
                 "mean_distance": self.mean_distance, "fall_rate": self.fall_rate,
                 "timeout_rate": self.timeout_rate, "unfinished_rate": self.unfinished_rate,
@@ -790,7 +811,7 @@ def _cell_results_per_type(robot: str, controller_factory: ControllerFactory, cf
     env_cfg = cfg.env_config()
     for ttype in cfg.terrains:
         if env_factory is None:
-            env = build_env(robot, terrain=terrain_name(ttype), cfg=env_cfg,
+            env = build_env(robot, terrain=terrain_name(ttype), cfg=env_cfg, tile=cfg.tiles,
                             level=int(cfg.levels[0]), curriculum=False)
         else:
             env = env_factory(ttype)
@@ -807,7 +828,8 @@ def _cell_results_batched(robot: str, controller_factory: ControllerFactory, cfg
                           ) -> Iterator[tuple[Cell, CellResult, int]]:
     """The same as :func:`_cell_results_per_type`, from one rollout of every cell."""
     env = (grid_env if grid_env is not None else
-           build_env(robot, terrain=_grid_terrain(cfg), cfg=cfg.env_config(), curriculum=False))
+           build_env(robot, terrain=_grid_terrain(cfg), cfg=cfg.env_config(), tile=cfg.tiles,
+                     curriculum=False))
     _check_grid_env(env, cfg)
     cells = [(t, int(lv)) for t in cfg.terrains for lv in cfg.levels]
     runner = GridRunner(env, controller_factory(env), len(cells), cfg.episodes,
@@ -824,7 +846,8 @@ def evaluate(robot: str, method: str, planner: str, controller_factory: Controll
     """Evaluate one controller on every (terrain, level) of ``cfg``; one row per cell.
 
     Rows have keys ``robot, method, planner, terrain, level, episodes, success_rate,
-    mean_return`` plus ``std_return, mean_distance, fall_rate, timeout_rate, unfinished_rate,
+    mean_return`` plus ``success_no_fall_rate, std_return, mean_distance, fall_rate,
+    timeout_rate, unfinished_rate,
     mean_length_s, command_vx, seed, max_steps`` (and ``trace``: the file name under
     ``trace_dir`` when given; env 0's first episode of every cell is then saved there), in
     the order terrain-major, then level, whatever the mode.
@@ -903,12 +926,30 @@ def _atomic_write(path: Path, text: str) -> None:
         raise
 
 
+def git_commit() -> str:
+    """The commit of the viploco source tree (+ "-dirty" with uncommitted changes), or
+    "unknown" outside a git checkout (e.g. an installed wheel)."""
+    import subprocess
+
+    import viploco  # local: for its location only
+    here = Path(viploco.__file__).resolve().parent
+    try:
+        run = functools.partial(subprocess.run, cwd=here, capture_output=True, text=True,
+                                timeout=10, check=True)
+        head = run(["git", "rev-parse", "HEAD"]).stdout.strip()
+        dirty = run(["git", "status", "--porcelain", "--untracked-files=no"]).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head + ("-dirty" if dirty else "") if head else "unknown"
+
+
 def run_metadata(cfg: EvalConfig | None = None, **extra: Any) -> dict[str, Any]:
-    """Provenance for results.json: time, versions, backend, and the eval config."""
+    """Provenance for results.json: time, versions, commit, backend, and the eval config."""
     import viploco  # local: for its version only
     meta: dict[str, Any] = {
         "created_utc": datetime.datetime.now(datetime.UTC).isoformat(),
         "viploco_version": getattr(viploco, "__version__", "unknown"),
+        "git_commit": git_commit(),
         "jax_version": jax.__version__, "backend": jax.default_backend(),
         "devices": [str(d) for d in jax.devices()], "python": platform.python_version()}
     if cfg is not None:

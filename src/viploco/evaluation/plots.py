@@ -132,12 +132,25 @@ def plot_success_return(results_files: Sequence[Path], out_png: Path,
     return _save(fig, out_png)
 
 
+def prediction_series(tr: EpisodeTrace, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(times [s], predicted CoM heights [m]) of the predictions ``k`` prediction steps
+    ahead. The controller predicts every ``prediction_stride`` policy steps (at t = 0,
+    stride, 2·stride, ...: the internal model's ticks) and holds that prediction in between,
+    so only the entries at those times are fresh: the prediction made at time t for step k
+    lands at t + k · stride · dt. Entries past the episode's end are dropped."""
+    pred = tr.predicted_com
+    made = np.arange(0, pred.shape[0], tr.prediction_stride)
+    times = (made + k * tr.prediction_stride) * tr.dt
+    keep = times <= tr.time[-1] + 1e-9
+    return times[keep], pred[made[keep], k, COM_HEIGHT_INDEX]
+
+
 def plot_com_prediction(trace: EpisodeTrace | Path, out_png: Path,
                         horizons: Sequence[int] | None = None, title: str | None = None) -> Path:
     """Fig. 5: actual base (CoM-state) height over the episode (black) vs the planner's
     predictions made ``k`` prediction steps earlier (red: k = 1, one step ahead; lighter
-    dashed: the other ``horizons``, default (1, H)). The prediction made at time t for step
-    k lands at time t + k * prediction_stride * dt. Without predictions only the actual
+    dashed: the other ``horizons``, default (1, H)); see :func:`prediction_series` for
+    which entries are used and when they land. Without predictions only the actual
     height is drawn. The terrain surface under the base is drawn in grey for reference."""
     tr = load_trace(Path(trace)) if not isinstance(trace, EpisodeTrace) else trace
     t = tr.time
@@ -157,9 +170,8 @@ def plot_com_prediction(trace: EpisodeTrace | Path, out_png: Path,
                              "steps)")
         for n, k in enumerate(ks):
             shift = k * tr.prediction_stride
-            times = (np.arange(pred.shape[0]) + shift) * tr.dt
-            keep = times <= t[-1] + 1e-9
-            ax.plot(times[keep], pred[keep, k, COM_HEIGHT_INDEX], color="tab:red",
+            times, heights = prediction_series(tr, k)
+            ax.plot(times, heights, color="tab:red",
                     lw=1.4 if n == 0 else 1.0, ls="-" if n == 0 else "--",
                     alpha=1.0 if n == 0 else 0.55,
                     label=f"predicted {k} step{'s' if k > 1 else ''} ahead "

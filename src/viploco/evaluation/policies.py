@@ -136,7 +136,9 @@ def make_controller(bundle: PolicyBundle, trainer: Any, planner: str,
             a = jnp.where(s.is_first[:, None], expert, planned)
         else:
             a = expert
-        prev = jnp.where(tick, a, s.prev_action)
+        # the model's previous action is the one the env applies (clipped, as in training)
+        clip = env.spec.action_clip
+        prev = jnp.where(tick, jnp.clip(a, -clip, clip), s.prev_action)
         s = s.replace(t=s.t + 1, prev_action=prev)
         return a, s, {PREDICTED_COM: s.predicted}
 

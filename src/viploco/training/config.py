@@ -91,6 +91,18 @@ class ExperimentConfig:
     train: TrainConfig = TrainConfig()
 
 
+def method_label(cfg: ExperimentConfig) -> str:
+    """The method a config trains, as results files and Fig. 4 name it: "vip-loco
+    (variational)" / "vip-loco (consistency)" (h and imagined states), "wmp" / "wmp
+    (consistency)" (h only), "ppo (blind)" (no internal model in the policy input)."""
+    feature, objective = cfg.train.feature, cfg.model.objective
+    if feature is ModelFeature.NONE:
+        return "ppo (blind)"
+    if feature is ModelFeature.H_ONLY:
+        return "wmp" if objective is Objective.VARIATIONAL else f"wmp ({objective.value})"
+    return f"vip-loco ({objective.value})"
+
+
 def smoke_preset(robot: str = "go1") -> ExperimentConfig:
     """Finishes on a 2-core CPU in a few minutes: tiny nets, 8 envs, 2 iterations."""
     return ExperimentConfig(

@@ -286,7 +286,9 @@ class Trainer:
                 a = dist.sample(seed=kk)
                 logp = dist.log_prob(a)
                 v = critic_value(ts.ac_params, pobs)
-                a0 = jnp.where(j == 0, a, a0)
+                # the model sees the action the env applies (clipped), as the planner's are
+                clip = self.env.spec.action_clip
+                a0 = jnp.where(j == 0, jnp.clip(a, -clip, clip), a0)
                 a0_mean = jnp.where(j == 0, dist.mean(), a0_mean)
                 nxt = step_env(env_state, a, j == self.decim - 1)
                 done = nxt.done
