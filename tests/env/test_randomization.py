@@ -92,3 +92,25 @@ def test_reset_candidate_tile_and_episode_keys_are_independent():
     firsts = {tuple(np.asarray(jax.random.split(k, 2)[0])) for k in (tile, episode, running)}
     assert len(firsts) == 3  # no two share their first sub-key
     assert len({tuple(tile), tuple(episode), tuple(running)}) == 3
+
+
+def test_action_latency_makes_the_previous_action_act_for_a_substep():
+    """With latency on, the first 0..L substeps of a step still apply the previous action's
+    PD target, so the previous action changes the physics; with L = 0 it does not."""
+    from viploco.env.config import EnvConfig, RandomizationConfig
+    from viploco.env.core import LocomotionEnv
+    from viploco.robots.spec import load_spec
+
+    def qpos_after(latency: int, last: float) -> np.ndarray:
+        env = LocomotionEnv(EnvConfig(randomization=RandomizationConfig(
+            latency_substeps=latency)), load_spec("go1"))
+        s = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 8))
+        s = s.replace(info=s.info.replace(last_action=jnp.full_like(s.info.last_action, last)))
+        s1 = jax.vmap(env.step, in_axes=(0, 0, None))(s, jnp.zeros((8, env.action_size)), False)
+        return s1.data.qpos
+
+    jitted = jax.jit(qpos_after, static_argnums=0)
+    step = lambda latency, last: np.asarray(jitted(latency, last))  # noqa: E731
+    np.testing.assert_array_equal(step(0, 0.0), step(0, 1.0))
+    lagged = np.abs(step(4, 0.0) - step(4, 1.0)).max(axis=1) > 1e-6   # L = 4: lag 0..4
+    assert 3 <= lagged.sum() <= 8                                      # ~4/5 of the envs

@@ -40,6 +40,14 @@ def test_tracking_clipped_when_faster_than_commanded():
     # negative command: faster backwards is clipped at cmd - 0.1
     c = ctx(command=jnp.array([-0.5, 0.0, 0.0]), lin_vel=jnp.array([-1.0, 0.0, 0.0]))
     assert float(R.tracking_lin(c, CFG)) == pytest.approx(np.exp(-0.01 / 0.15), rel=1e-5)
+    # zero command (vy always; vx in ~25 % of commands): clipped to [-0.1, 0.1] on both
+    # sides, so drifting left and right cost the same
+    left = ctx(lin_vel=jnp.array([0.5, 0.5, 0.0]))
+    right = ctx(lin_vel=jnp.array([0.5, -0.5, 0.0]))
+    assert float(R.tracking_lin(left, CFG)) == pytest.approx(np.exp(-0.01 / 0.15), rel=1e-5)
+    assert float(R.tracking_lin(right, CFG)) == pytest.approx(float(R.tracking_lin(left, CFG)))
+    back = ctx(command=jnp.zeros(3), lin_vel=jnp.array([-0.5, 0.0, 0.0]))
+    assert float(R.tracking_lin(back, CFG)) == pytest.approx(np.exp(-0.01 / 0.15), rel=1e-5)
 
 
 def test_penalties_hand_computed():
@@ -53,10 +61,16 @@ def test_penalties_hand_computed():
     assert float(R.lin_vel_z(c, CFG)) == pytest.approx(0.09)
 
 
-def test_wheels_excluded_from_leg_penalties():
+def test_wheels_excluded_from_the_leg_only_penalties():
+    # fact sheet: TRON1's action_rate and dof_error on leg joints only; torques and dof_acc
+    # over every joint (the reference sums them over all 8)
     c = ctx(torques=jnp.array([1.0, 1.0, 5.0]), leg_mask=jnp.array([1.0, 1.0, 0.0]),
-            wheel_mask=jnp.array([0.0, 0.0, 1.0]), qvel=jnp.array([0.0, 0.0, -4.0]))
-    assert float(R.torques(c, CFG)) == pytest.approx(2.0)
+            wheel_mask=jnp.array([0.0, 0.0, 1.0]), qvel=jnp.array([0.0, 0.0, -4.0]),
+            action=jnp.array([0.5, 0.0, 3.0]), q_offset=jnp.array([0.0, 0.5, 2.0]))
+    assert float(R.torques(c, CFG)) == pytest.approx(27.0)
+    assert float(R.dof_acc(c, CFG)) == pytest.approx((4.0 / 0.02) ** 2)
+    assert float(R.action_rate(c, CFG)) == pytest.approx(0.25)
+    assert float(R.dof_error(c, CFG)) == pytest.approx(0.25)
     assert float(R.wheel_vel(c, CFG)) == pytest.approx(4.0)
 
 

@@ -58,13 +58,25 @@ class RandomizationConfig:
     motor_strength: tuple[float, float] = (0.8, 1.2)
     """Torque scale, redrawn every physics substep per joint."""
     push_interval_s: float = 15.0
-    """Every this many seconds the base xy velocity is set to U(±push_velocity) [s]."""
+    """Mean time between pushes, which set the base xy velocity to U(±push_velocity) [s].
+    A push comes at each policy step with probability dt / this (memoryless): episodes
+    shorter than 15 s are pushed too, as by the reference's global 15 s clock, which an
+    episode-step clock (a push only at each episode's 15th second) would never do."""
     push_velocity: float = 1.0
     """[m/s]"""
     reset_joint_scale: tuple[float, float] = (0.5, 1.5)
     """q = q0 * U(range) at reset."""
     reset_base_velocity: float = 0.5
     """Base velocity U(±this) on all 6 axes at reset [m/s, rad/s]."""
+    latency_substeps: int = 1
+    """Action latency: each policy step, the previous action's PD target stays applied
+    for the first U{0, ..., this} physics substeps (fact sheet: 0 or 1 substep, 5 ms)."""
+
+    def __post_init__(self) -> None:
+        if self.push_interval_s <= 0:
+            raise ValueError("RandomizationConfig.push_interval_s must be > 0 [s]")
+        if not isinstance(self.latency_substeps, int) or self.latency_substeps < 0:
+            raise ValueError("RandomizationConfig.latency_substeps must be an int >= 0")
 
 
 @dataclasses.dataclass(frozen=True)

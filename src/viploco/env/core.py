@@ -197,10 +197,15 @@ class LocomotionEnv:
         # the reset candidate's tile and episode get keys of their own (one key split twice
         # would give both the same leading sub-keys)
         key, k_step, k_tile, k_reset = jax.random.split(info.key, 4)
-        u_motor, u_push, u_cmd = draw_uniforms(
-            k_step, (self.physics.decimation, s.num_joints), (2,), (2,))
+        nsub = self.physics.decimation
+        u_motor, u_push, u_cmd, u_lat, u_push_at = draw_uniforms(
+            k_step, (nsub, s.num_joints), (2,), (2,), (), ())
         action = jnp.clip(action, -s.action_clip, s.action_clip)
-        target = jnp.where(c.is_pos, c.q0 + c.action_scale * action, c.action_scale * action)
+
+        def pd_target(a: jax.Array) -> jax.Array:
+            return jnp.where(c.is_pos, c.q0 + c.action_scale * a, c.action_scale * a)
+
+        target, last_target = pd_target(action), pd_target(info.last_action)
         sys = apply_domain(self.sys, info.domain, self.index.foot_geoms, self.index.base_body)
         sys = self.terrain.apply_physics(sys, info.terrain, state.data.qpos[0:3],
                                          self._feet_now(state), self.index)
@@ -208,17 +213,23 @@ class LocomotionEnv:
         kd = c.kd * info.domain.kd_scale
         r = cfg.randomization
         strength = (between(u_motor, *r.motor_strength) if r.enabled
-                    else jnp.ones((self.physics.decimation, s.num_joints)))
+                    else jnp.ones((nsub, s.num_joints)))
+        # latency: the first `lag` substeps still apply the previous action's target
+        lag = (jnp.minimum(jnp.floor(u_lat * (r.latency_substeps + 1)), r.latency_substeps)
+               if r.enabled else jnp.zeros(()))
 
-        def substep(data: mjx.Data, strength_t: jax.Array) -> tuple[mjx.Data, jax.Array]:
+        def substep(data: mjx.Data, inp: tuple[jax.Array, jax.Array]
+                    ) -> tuple[mjx.Data, jax.Array]:
+            strength_t, i = inp
+            tgt = jnp.where(i < lag, last_target, target)
             q = data.qpos[c.qpos_joint]
             qd = data.qvel[c.qvel_joint]
-            tau = jnp.where(c.is_pos, kp * (target - q) - kd * qd, kd * (target - qd))
+            tau = jnp.where(c.is_pos, kp * (tgt - q) - kd * qd, kd * (tgt - qd))
             tau = jnp.clip(tau * strength_t, -c.torque_limit, c.torque_limit)
             data = mjx.step(sys, data.replace(ctrl=tau))
             return data, tau
 
-        data, taus = jax.lax.scan(substep, state.data, strength)
+        data, taus = jax.lax.scan(substep, state.data, (strength, jnp.arange(nsub)))
         tau = taus[-1]
 
         # --- kinematics and contacts
@@ -288,7 +299,7 @@ class LocomotionEnv:
                  for k, v in terms.items()}
 
         # --- pushes (applied to the next step's initial velocity)
-        push = r.enabled & ((step_no % self.push_steps) == 0)
+        push = r.enabled & (u_push_at < 1.0 / self.push_steps)  # mean interval push_interval_s
         vxy = between(u_push, -r.push_velocity, r.push_velocity)
         data = data.replace(qvel=data.qvel.at[0:2].set(jnp.where(push, vxy, data.qvel[0:2])))
 

@@ -59,7 +59,8 @@ def contact_forces_world(d: mjx.Data) -> jax.Array:
 
 def forces_on(d: mjx.Data, forces: jax.Array, geoms: jax.Array, owner: jax.Array,
               num_owners: int, others: jax.Array) -> jax.Array:
-    """(num_owners, 3) summed world-frame contact force between ``geoms`` and ``others``.
+    """(num_owners, 3) summed world-frame contact force that ``others`` exert on ``geoms``
+    (a foot standing on the floor or on a box: +z).
 
     ``forces`` (ncon, 3) from :func:`contact_forces_world` (computed once per step and shared
     by every query), ``geoms`` (n,) geom ids, ``owner`` (n,) which output row each geom
@@ -70,8 +71,10 @@ def forces_on(d: mjx.Data, forces: jax.Array, geoms: jax.Array, owner: jax.Array
     g1, g2 = c.geom1, c.geom2
     is_other1 = jnp.any(g1[:, None] == others[None, :], axis=1)
     is_other2 = jnp.any(g2[:, None] == others[None, :], axis=1)
+    # a contact's force acts on its geom2 (and its reaction on geom1): MJX orders a pair by
+    # geom type, so a foot is geom2 against the floor (plane) but geom1 against a box
     m1 = (g2[None, :] == geoms[:, None]) & is_other1[None, :]
     m2 = (g1[None, :] == geoms[:, None]) & is_other2[None, :]
-    per_geom = (m1 | m2).astype(f.dtype) @ f  # (n, 3)
+    per_geom = (m1.astype(f.dtype) - m2.astype(f.dtype)) @ f  # (n, 3) force ON each geom
     onehot = (owner[:, None] == jnp.arange(num_owners)[None, :]).astype(f.dtype)  # (n, owners)
     return onehot.T @ per_geom

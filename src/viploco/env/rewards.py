@@ -70,8 +70,11 @@ Term = Callable[[RewardContext, RewardConfig], jax.Array]
 
 
 def clipped_velocity(v: jax.Array, cmd: jax.Array, margin: float) -> jax.Array:
-    """Paper's clip: v is capped at cmd + margin for cmd >= 0 and floored at cmd - margin otherwise."""
-    return jnp.where(cmd >= 0, jnp.minimum(v, cmd + margin), jnp.maximum(v, cmd - margin))
+    """Paper's clip: v is capped at cmd + margin for cmd >= 0 and floored at cmd - margin for
+    cmd <= 0 (both at cmd = 0: clipped to [-margin, margin], symmetric in the sign of v)."""
+    lo = jnp.where(cmd > 0, -jnp.inf, cmd - margin)
+    hi = jnp.where(cmd < 0, jnp.inf, cmd + margin)
+    return jnp.clip(v, lo, hi)
 
 
 def tracking_lin(c: RewardContext, cfg: RewardConfig) -> jax.Array:
@@ -84,11 +87,11 @@ def tracking_ang(c: RewardContext, cfg: RewardConfig) -> jax.Array:
 
 
 def torques(c: RewardContext, cfg: RewardConfig) -> jax.Array:
-    return jnp.sum(jnp.square(c.torques) * c.leg_mask)
+    return jnp.sum(jnp.square(c.torques))           # every joint, wheels included (fact sheet)
 
 
 def dof_acc(c: RewardContext, cfg: RewardConfig) -> jax.Array:
-    return jnp.sum(jnp.square((c.qvel - c.last_qvel) / c.dt) * c.leg_mask)
+    return jnp.sum(jnp.square((c.qvel - c.last_qvel) / c.dt))  # every joint, as torques
 
 
 def action_rate(c: RewardContext, cfg: RewardConfig) -> jax.Array:
