@@ -285,7 +285,8 @@ class LocomotionEnv:
             last_action=info.last_action, leg_mask=c.leg_mask, wheel_mask=c.wheel_mask,
             feet_air_time=air_time, first_contact=first_contact, foot_force=foot_f,
             penalty_contact=pen_contact,
-            feet_on_edge=self.terrain.feet_on_edge(info.terrain, feet_pos) & contact,
+            # fact sheet: feet in filtered contact (this step's or the last one's)
+            feet_on_edge=self.terrain.feet_on_edge(info.terrain, feet_pos) & contact_filt,
             constraint_active=self.terrain.constraint_active(info.terrain,
                                                              cfg.rewards.constraint_min_level),
             cheat_active=self.terrain.cheat_active(info.terrain),

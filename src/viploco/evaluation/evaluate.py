@@ -28,6 +28,9 @@ episode counts: the env auto-resets, so all bookkeeping of an env is frozen at i
 first state, so the goal test uses the states the controller sees (the last pre-reset state
 is not observable; at 0.6 m/s this can miss at most one 2 cm step).
 
+**Levels** are 0..9, the fact sheet's 10 terrain rows; the paper's Fig. 4 axis runs
+0..8 ("8 = hardest"), so its "maximum difficulty" is our level 8 or 9 (not stated there).
+
 **Return.** The undiscounted sum of the env's rewards (already scaled by dt) over the first
 episode (``metrics['episode/return']`` at its end; the running return when ``max_steps``
 cuts the episode). **Distance**: horizontal distance [m] from the spawn point at the end of
