@@ -140,3 +140,43 @@ def test_eval_config_rejects_repeated_cells():
         EvalConfig(levels=(3, 3))
     with pytest.raises(ValueError, match="terrains .* repeats"):
         EvalConfig(terrains=(TerrainType.CLIMB, TerrainType.CLIMB))
+
+
+def test_tally_on_a_real_env_scores_the_goal_a_fall_and_only_the_first_episode():
+    """The bookkeeping on real env states (the scripted tests above feed it by hand): Go1 on
+    climb level 5 with 0.2 s (10-step) episodes; env 0 starts upside down (a fall on its
+    first step), env 1 is placed 0.2 m past its tile's goal. Three more steps run after the
+    time limit: the second episodes must not count."""
+    import jax
+
+    from viploco.env.config import EnvConfig
+    from viploco.env.factory import build_env
+    from viploco.evaluation.evaluate import cell_key, cell_tiles, split_cell_key, step_record
+
+    cfg = EvalConfig(terrains=(TerrainType.CLIMB,), levels=(5,), episodes=2,
+                     env=EnvConfig(episode_length_s=0.2))
+    env = build_env("go1", terrain="climb", cfg=cfg.env_config(), curriculum=False)
+    keys = split_cell_key(cell_key(0, TerrainType.CLIMB, 5), 2)
+    tiles = cell_tiles(int(TerrainType.CLIMB), 5, keys.tile, env.terrain.cfg.tiles)
+    s = jax.jit(jax.vmap(env.reset_with_terrain))(keys.env, tiles)
+    goal = s.info.terrain.goal_x
+    q = s.data.qpos.at[0, 3:7].set(jnp.array([0.0, 1.0, 0.0, 0.0]))   # env 0: upside down
+    q = q.at[1, 0].set(goal[1] + 0.2)                                  # env 1: past the goal
+    s = s.replace(data=s.data.replace(qpos=q))
+    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, None)))
+    tally = init_tally(step_record(s), goal)
+    rewards = []
+    for _ in range(13):
+        s = step(s, jnp.zeros((2, env.action_size)), False)
+        rewards.append(np.asarray(s.reward))
+        tally = update_tally(tally, step_record(s))
+    rewards = np.stack(rewards)
+    np.testing.assert_array_equal(np.asarray(tally.success), [False, True])
+    np.testing.assert_array_equal(np.asarray(tally.terminated), [True, False])
+    np.testing.assert_array_equal(np.asarray(tally.truncated), [False, True])
+    np.testing.assert_array_equal(np.asarray(tally.length), [1, 10])
+    np.testing.assert_allclose(np.asarray(tally.episode_return),
+                               [rewards[0, 0], rewards[:10, 1].sum()], rtol=1e-5)
+    m = summarize(tally, env.dt)
+    assert m["success_rate"] == 0.5 and m["success_no_fall_rate"] == 0.5
+    assert m["fall_rate"] == 0.5 and m["timeout_rate"] == 0.5
