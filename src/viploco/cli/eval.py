@@ -164,26 +164,13 @@ def _figure_trace(rows: list[dict[str, Any]], trace_dir: Path) -> Path | None:
     return trace_dir / (climb or with_trace)[0]["trace"]
 
 
-def bundle_iteration(path: Path) -> int | None:
-    """The training iteration a policy bundle was exported at (its marker file), if known."""
-    import json
-
-    from viploco.training.export import BUNDLE_MARKER
-
-    try:
-        return int(json.loads((Path(path) / BUNDLE_MARKER).read_text())["iteration"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-
-
 def planner_discount(exp_cfg: Any, mppi: MPPIConfig) -> float:
     """γ per model step that the planner's return uses for this policy (see
     ``MPPIConfig.discount``)."""
-    from viploco.planning.model_adapter import internal_model_planner
+    from viploco.evaluation.policies import planner_model
     from viploco.planning.mppi import return_discount
 
-    pm = internal_model_planner(exp_cfg.ppo.gamma, exp_cfg.env.model_decimation)
-    return return_discount(mppi, pm)
+    return return_discount(mppi, planner_model(exp_cfg))
 
 
 def run(args: EvalArgs) -> Path:
@@ -258,7 +245,7 @@ def run(args: EvalArgs) -> Path:
                     on_row=on_row)
     meta = run_metadata(  # time, versions, devices, the resolved eval config, the CLI args
         cfg, command="viploco-eval", args=args, checkpoint=str(ckpt), preset=args.preset,
-        paper_protocol=paper_protocol, bundle_iteration=bundle_iteration(ckpt),
+        paper_protocol=paper_protocol, bundle_iteration=bundle.iteration,
         policy_feature=bundle.cfg.train.feature.value,
         model_objective=bundle.cfg.model.objective.value,
         planner_discount=(planner_discount(bundle.cfg, mppi) if args.planner == "mppi"

@@ -43,7 +43,8 @@ from viploco import model as im
 from viploco.evaluation.controller import PREDICTED_COM, Controller
 from viploco.planning.application import PlanApplication
 from viploco.planning.model_adapter import internal_model_planner, robot_limits
-from viploco.planning.mppi import MPPIConfig, init_plan_state, plan
+from viploco.planning.mppi import MPPIConfig, PlannerModel, init_plan_state, plan
+from viploco.training.config import ExperimentConfig
 from viploco.training.export import PolicyBundle
 from viploco.training.networks import actor_dist
 
@@ -64,6 +65,12 @@ class _State:
     predicted: jax.Array
 
 
+def planner_model(cfg: ExperimentConfig) -> PlannerModel:
+    """The internal model as the planner sees it, for a policy trained with ``cfg``: its
+    return discount is the value head's (PPO's γ per policy step, to the model decimation)."""
+    return internal_model_planner(cfg.ppo.gamma, cfg.env.model_decimation)
+
+
 def make_controller(bundle: PolicyBundle, trainer: Any, planner: str,
                     mppi: MPPIConfig | None = None,
                     application: PlanApplication = PlanApplication.RESIDUAL) -> Controller:
@@ -80,7 +87,7 @@ def make_controller(bundle: PolicyBundle, trainer: Any, planner: str,
     decim = env.cfg.model_decimation
     mppi = mppi if mppi is not None else MPPIConfig()
     limits = robot_limits(env.spec, env.index)
-    pm = internal_model_planner(trainer.cfg.ppo.gamma, decim)
+    pm = planner_model(trainer.cfg)
     params, mparams, norm = bundle.ac_params, bundle.model_params, bundle.normalizer
     na, dx = env.action_size, trainer.com_dim
     H = mppi.horizon

@@ -49,6 +49,8 @@ class PolicyBundle:
     model_params: im.InternalModelParams | None
     normalizer: Any
     cfg: ExperimentConfig = struct.field(pytree_node=False)
+    iteration: int | None = struct.field(pytree_node=False, default=None)
+    """Training iteration the bundle was exported at (from its marker file; None if unknown)."""
 
 
 @struct.dataclass
@@ -174,5 +176,5 @@ def load_policy(path: Path | str, robot: str | None = None) -> tuple[PolicyBundl
         restored = ck.restore_latest(target)
     if restored is None:
         raise PolicyLoadError(f"{path} holds no checkpoint")
-    bundle = expand(restored[0])
+    bundle = expand(restored[0]).replace(iteration=marker.get("iteration"))
     return bundle, trainer
