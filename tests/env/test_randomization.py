@@ -114,3 +114,33 @@ def test_action_latency_makes_the_previous_action_act_for_a_substep():
     np.testing.assert_array_equal(step(0, 0.0), step(0, 1.0))
     lagged = np.abs(step(4, 0.0) - step(4, 1.0)).max(axis=1) > 1e-6   # L = 4: lag 0..4
     assert 3 <= lagged.sum() <= 8                                      # ~4/5 of the envs
+
+
+def test_curriculum_distance_is_measured_from_the_tile_centre():
+    """The curriculum's pass mark (4 m) is tied to the obstacles, which sit at fixed x in
+    the tile: the distance handed to the terrain is from the tile's centre (0, 0), not from
+    the noisy spawn, while ``episode/distance`` stays the distance walked from the spawn."""
+    from viploco.env.factory import build_env
+
+    env = build_env("go1", "flat")
+    seen = {}
+    next_episode = env.terrain.next_episode
+
+    def record(terrain, walked, commanded, key):
+        seen["walked"] = walked
+        return next_episode(terrain, walked, commanded, key)
+
+    s = env.reset(jax.random.PRNGKey(0))
+    data = s.data.replace(qpos=s.data.qpos.at[0:2].set(jnp.array([4.5, 0.0])))
+    s = s.replace(data=data, info=s.info.replace(origin=jnp.array([1.5, 0.0, 0.0]),
+                                                 step=jnp.asarray(10**6, jnp.int32)))
+    env.terrain.next_episode = record
+
+    def step(st):
+        out = env.step(st, jnp.zeros(env.action_size))
+        return seen["walked"], out.metrics["episode/distance"], out.done
+
+    walked, distance, done = jax.jit(step)(s)
+    assert bool(done)  # the time limit ends the episode
+    assert float(walked) == pytest.approx(4.5, abs=0.05)  # from the centre
+    assert float(distance) == pytest.approx(3.0, abs=0.05)  # from the spawn

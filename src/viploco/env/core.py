@@ -309,6 +309,10 @@ class LocomotionEnv:
             feet_air_time=air_time * ~contact_filt, last_contact=contact,
             episode_return=info.episode_return + reward)
         walked = jnp.where(diverged, 0.0, jnp.linalg.norm(qpos[0:2] - info.origin[0:2]))
+        # the curriculum measures from the tile's centre (the tile frame's origin), as the fact
+        # sheet and the public code do, not from the noisy spawn: the pass mark (4 m) stays
+        # tied to the obstacles, which sit at fixed x in the tile
+        from_centre = jnp.where(diverged, 0.0, jnp.linalg.norm(qpos[0:2]))
         metrics = dict(self._zero_metrics())
         metrics.update(terms)
         metrics.update({
@@ -325,7 +329,7 @@ class LocomotionEnv:
         # DR, spawn, command: array ops only, no forward pass) is built every step and
         # selected per env with `where` (for the physics, only its integration state).
         commanded = jnp.abs(info.command[0]) * cfg.episode_length_s
-        next_terrain = self.terrain.next_episode(info.terrain, walked, commanded, k_tile)
+        next_terrain = self.terrain.next_episode(info.terrain, from_centre, commanded, k_tile)
         r_info, r_data = self._reset_episode(k_reset, next_terrain)
         pick = lambda a, b: jnp.where(done, a, b)
         data = ph.select_state(done, r_data, data)

@@ -74,7 +74,8 @@ class EnvInfo:
     """(L, P) proprio history."""
     domain: DomainParams
     origin: jax.Array
-    """(3,) spawn position [m] (for the curriculum distance)."""
+    """(3,) spawn position [m] (for ``episode/distance``; the curriculum measures from the
+    tile centre, the tile frame's origin)."""
     terrain: Any
     """Terrain of this env (viploco.terrain.tiles.Terrain)."""
     depth: jax.Array
