@@ -140,3 +140,44 @@ def test_consistency_loss_is_weighted_sum(consistency_metrics, cfg) -> None:
              + c.com_prior_scale * m["model/com_prior_mse"])
     np.testing.assert_allclose(m["model/loss"], total, rtol=1e-5)
     assert m["model/consistency"] > 0
+
+
+def test_com_targets_in_the_heading_frame_by_hand() -> None:
+    """Heading frame (default): yaw, displacement and velocity relative to the anchor's
+    heading, the yaw change wrapped across +-pi; an unbounded joint's angle relative to the
+    anchor. The robot faces yaw 3.0 (almost -x) and moves 1 m along world +x: backwards."""
+    com = jnp.zeros((2, 1, 14))  # nj = 1
+    com = com.at[1, 0, 0].set(1.0).at[:, 0, 2].set(0.3)
+    com = com.at[0, 0, 5].set(3.0).at[1, 0, 5].set(-3.0)  # yaw crosses +-pi
+    com = com.at[1, 0, 6].set(1.0).at[1, 0, 8].set(0.2)  # world velocity (1, 0, 0.2)
+    com = com.at[0, 0, 12].set(10.0).at[1, 0, 12].set(12.0).at[:, 0, 13].set(20.0)
+    is_first = jnp.array([[True], [False]])
+    post, prior, mask = com_targets(com, is_first, True, (0,))
+    c3, s3 = np.cos(3.0), np.sin(3.0)
+    # posterior at t = 1: xy, yaw, wheel angle 0; velocity seen from heading -3.0
+    np.testing.assert_allclose(post[1, 0, [0, 1, 5, 12]], 0.0)
+    np.testing.assert_allclose(post[1, 0, 6:9], [c3, s3, 0.2], atol=1e-6)
+    np.testing.assert_allclose(post[1, 0, [2, 13]], [0.3, 20.0])
+    # prior at t = 1 from the anchor at t = 0 (heading 3.0)
+    np.testing.assert_allclose(prior[1, 0, 0:2], [c3, -s3], atol=1e-6)
+    np.testing.assert_allclose(prior[1, 0, 5], 2 * np.pi - 6.0, atol=1e-5)
+    np.testing.assert_allclose(prior[1, 0, 6:9], [c3, -s3, 0.2], atol=1e-6)
+    np.testing.assert_allclose(prior[1, 0, 12], 2.0)
+    np.testing.assert_array_equal(mask[:, 0], [False, True])
+    # world frame (bundles from before 2026-12-18): only xy and the unbounded joint anchored
+    post_w, prior_w, _ = com_targets(com, is_first, False, (0,))
+    np.testing.assert_allclose(post_w[1, 0, 5:9], [-3.0, 1.0, 0.0, 0.2])
+    np.testing.assert_allclose(prior_w[1, 0, [0, 1, 5, 12]], [1.0, 0.0, -3.0, 2.0])
+
+
+def test_latent_mse_averages_every_entry_by_hand() -> None:
+    """One-hot prediction against a uniform target over C classes: each latent's squared
+    error sums to (1 - 1/C)^2 + (C - 1)/C^2 = (C - 1)/C; the mean over its C entries is
+    (C - 1)/C^2 (TD-MPC2's elementwise MSE; a sum over classes would be C times that)."""
+    from viploco.model.losses import latent_mse
+
+    S, C = 3, 4
+    probs = jnp.zeros((2, S, C)).at[..., 0].set(1.0)
+    target = jnp.full((2, S, C), 1.0 / C)
+    np.testing.assert_allclose(latent_mse(probs, target), [(C - 1) / C**2] * 2, rtol=1e-6)
+    np.testing.assert_array_equal(latent_mse(target, target), [0.0, 0.0])

@@ -202,3 +202,40 @@ def test_init_params_deterministic_per_key(params, cfg, dims) -> None:
     kernel = params.variables["post_out"]["kernel"]
     assert not np.array_equal(kernel, other.variables["post_out"]["kernel"])
     assert 0.05 < float(np.std(kernel)) < 1.0  # lecun-normal scale, not all zeros
+
+
+def test_networks_do_not_read_the_anchored_entries(train_run, make_inputs, dims) -> None:
+    """Base xy, yaw (heading frame) and the angle of an unbounded joint are anchor-relative
+    (``viploco.model.frames``): shifting them changes no network output (GRU, d^x, heads,
+    latent), the prior carries the shift through unchanged, and the posterior sets them to
+    0. The base height is not anchored and does reach the GRU."""
+    import dataclasses
+
+    from viploco.model import policy, reward, value
+
+    p = train_run["params"]
+    p = p.replace(dims=dataclasses.replace(p.dims, unbounded_joints=(1,)))
+    inp = make_inputs(jax.random.PRNGKey(8))
+    state, action = inp["prev_state"], inp["prev_action"]
+    anchored = [0, 1, 5, 12 + 1]
+    shift = np.zeros(dims.com, np.float32)
+    shift[anchored] = [3.0, -2.0, 1.5, 40.0]
+    noise = prior_noise(p, jax.random.PRNGKey(9), (action.shape[0],))
+
+    @jax.jit
+    def outputs(s):
+        return (imagine_step_from_noise(p, s, action, noise), reward(p, s, action).mean(),
+                value(p, s).mean(), policy(p, s).mean())
+
+    a, b = outputs(state), outputs(state.replace(x=state.x + shift))
+    np.testing.assert_array_equal(a[0].h, b[0].h)
+    np.testing.assert_array_equal(a[0].z, b[0].z)
+    np.testing.assert_allclose(np.asarray(b[0].x - a[0].x), np.broadcast_to(shift, a[0].x.shape),
+                               atol=1e-4)
+    for u, v in zip(a[1:], b[1:]):
+        np.testing.assert_array_equal(u, v)
+    taller = outputs(state.replace(x=state.x.at[:, 2].add(1.0)))
+    assert np.abs(np.asarray(taller[0].h - a[0].h)).max() > 1e-4
+    post, _, _ = observe_step(p, **inp, key=jax.random.PRNGKey(10))
+    np.testing.assert_array_equal(np.asarray(post.x)[:, anchored], 0.0)
+    assert np.abs(np.asarray(post.x)[:, 2:5]).min() > 0  # the rest is estimated

@@ -90,6 +90,17 @@ def test_actuators_follow_spec_order_and_gains(robot: tuple[RobotSpec, mujoco.Mj
         np.testing.assert_allclose(m.actuator_forcerange[i], [-tau, tau])
 
 
+def test_unbounded_joints_are_the_unlimited_hinges(robot: tuple[RobotSpec, mujoco.MjModel]
+                                                   ) -> None:
+    """The internal model anchors the angles of ``spec.unbounded_joints`` (wheels): exactly
+    the joints whose MJCF hinge has no range."""
+    spec, m = robot
+    unlimited = tuple(i for i, name in enumerate(spec.joint_names)
+                      if not m.jnt_limited[_id(m, mujoco.mjtObj.mjOBJ_JOINT, name)])
+    assert spec.unbounded_joints == unlimited
+    assert (len(unlimited) == 2) == (spec.name == "trona1w")
+
+
 def test_total_mass_matches_fact_sheet(robot: tuple[RobotSpec, mujoco.MjModel]) -> None:
     spec, m = robot
     assert abs(m.body_mass.sum() - spec.total_mass) <= 0.05 * spec.total_mass

@@ -71,7 +71,7 @@ def fresh_model(robot: str, model_cfg: im.InternalModelConfig, key: jax.Array
     shapes = env.observation_shapes()
     nj = (shapes["com_state"][0] - 12) // 2
     dims = im.ModelDims(proprio=shapes["proprio"][0], action=env.action_size, joints=nj,
-                        depth_hw=shapes["depth"])
+                        depth_hw=shapes["depth"], unbounded_joints=env.spec.unbounded_joints)
     return env, dims, im.init_params(key, model_cfg, dims)
 
 

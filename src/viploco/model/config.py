@@ -98,6 +98,12 @@ class InternalModelConfig:
     dt: float = 0.1
     """Model step [s] used by the explicit Euler rigid-body prior (10 Hz; the
     public code integrates with 0.2 s, a bug)."""
+    heading_frame: bool = True
+    """Express x in the anchor's heading frame (``viploco.model.state``): the posterior has
+    yaw 0 and its base velocity rotated by -yaw, the prior carries the yaw change and the
+    displacement in the anchor's heading. False: world-frame yaw and base velocity, which
+    egocentric observations cannot identify where the yaw is free (flat tiles); kept only
+    for bundles trained before 2026-12-18 (the built-in Go1 policy)."""
 
     # --- objective ----------------------------------------------------------
     objective: Annotated[Objective, tyro.conf.EnumChoicesFromValues,
@@ -207,12 +213,21 @@ class ModelDims:
     """nj: number of joints in the kinodynamic state (TronA1-W: 8, incl. wheels)."""
     depth_hw: tuple[int, int] = (64, 64)
     """(H, W) of the depth image."""
+    unbounded_joints: tuple[int, ...] = ()
+    """Indices (0..nj-1) of joints without a position range (TronA1-W's wheels): their
+    angle grows without bound and no observation identifies it, so x carries it relative
+    to the anchor, like the base xy (``viploco.model.state``)."""
 
     def __post_init__(self) -> None:
         for name in ("proprio", "action", "joints"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"ModelDims.{name} must be >= 1, got {getattr(self, name)}.")
         object.__setattr__(self, "depth_hw", tuple(int(v) for v in self.depth_hw))
+        unbounded = tuple(sorted({int(j) for j in self.unbounded_joints}))
+        if any(j < 0 or j >= self.joints for j in unbounded):
+            raise ValueError(f"ModelDims.unbounded_joints={self.unbounded_joints} must index "
+                             f"the {self.joints} joints (0..{self.joints - 1}).")
+        object.__setattr__(self, "unbounded_joints", unbounded)
 
     @property
     def com(self) -> int:

@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 
 from viploco.model.config import InternalModelConfig, Objective, check_compatible
+from viploco.model.frames import com_targets
 from viploco.model.latent import balanced_kl, categorical_entropy, symlog
 from viploco.model.rssm import (
     decode_from_feature,
@@ -28,25 +29,11 @@ from viploco.model.state import InternalModelParams, ModelBatch, ModelState, Obs
 Array = jax.Array
 
 
-def com_targets(com_state: Array, is_first: Array) -> tuple[Array, Array, Array]:
-    """Targets of the CoM losses under the anchor convention (see ``state``).
-
-    Args:
-      com_state: (T, B, dx) ground-truth x with world-frame base position.
-      is_first: (T, B) bool.
-    Returns:
-      post_target (T, B, dx): com_state[t] with base xy = 0.
-      prior_target (T, B, dx): com_state[t] with base xy = com_state[t, :2] - com_state[t-1, :2].
-      prior_mask (T, B) bool: False where the prior has no valid previous state
-        (t = 0 or is_first[t]).
-    """
-    xy = com_state[..., :2]
-    prev_xy = jnp.concatenate([xy[:1], xy[:-1]], axis=0)
-    post_target = com_state.at[..., :2].set(0.0)
-    prior_target = com_state.at[..., :2].set(xy - prev_xy)
-    prior_mask = ~is_first.astype(bool)
-    prior_mask = prior_mask.at[0].set(False)
-    return post_target, prior_target, prior_mask
+def latent_mse(probs: Array, targets: Array) -> Array:
+    """TD-MPC2's consistency error: the squared error averaged over every entry of the
+    latent (all stoch x classes probabilities, as ``F.mse_loss`` over its latent vector),
+    so that its coefficient (20) keeps TD-MPC2's scale: (..., stoch, classes) -> (...)."""
+    return jnp.mean((probs - targets) ** 2, axis=(-2, -1))
 
 
 def masked_mean(values: Array, mask: Array) -> Array:
@@ -135,7 +122,7 @@ def _consistency_terms(
 
     target = jax.lax.stop_gradient(jnp.exp(stats.post_logp))
     targets = stack_shifted(target, range(1, horizon + 1))  # (K, N, stoch, classes)
-    sq = jnp.mean(jnp.sum((jnp.exp(logps) - targets) ** 2, axis=-1), axis=-1)  # (K, N)
+    sq = latent_mse(jnp.exp(logps), targets)  # (K, N)
     consistency = weighted_mean(sq, valid[1:])
 
     # reward / value on rollout states k = 0..K-1
@@ -180,7 +167,8 @@ def model_loss(
         params, prev_action, batch.proprio, batch.depth, is_first, k_obs)
     feat = feature(post)
 
-    post_target, prior_target, prior_mask = com_targets(batch.com_state, is_first)
+    post_target, prior_target, prior_mask = com_targets(
+        batch.com_state, is_first, cfg.heading_frame, params.dims.unbounded_joints)
     com_post = jnp.mean((post.x - post_target) ** 2)
     com_prior = masked_mean(jnp.mean((prior.x - prior_target) ** 2, axis=-1), prior_mask)
     cloning = -jnp.mean(policy_from_feature(params, feat).log_prob(batch.expert_action))

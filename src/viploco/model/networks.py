@@ -15,8 +15,10 @@ from typing import Any
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from viploco.model.config import InternalModelConfig, ModelDims
+from viploco.model.frames import anchored_mask, without_anchored
 from viploco.model.latent import bounded_std, symlog, unimix_logp
 from viploco.model.rigid_body import GRAVITY, rigid_body_step
 
@@ -193,6 +195,7 @@ class InternalModel(nn.Module):
 
     def step_deter(self, h: Array, z: Array, x: Array, action: Array) -> Array:
         """h_t = g(h_{t-1}, z_{t-1}, x_{t-1}, a_{t-1})."""
+        x = without_anchored(x, anchored_mask(self.cfg, self.dims))
         inp = self.gru_in(jnp.concatenate([z, symlog(x), action], axis=-1))
         return self.gru(h, inp)
 
@@ -211,9 +214,10 @@ class InternalModel(nn.Module):
 
     # --- kinodynamic state --------------------------------------------------
     def estimate_x(self, h: Array, embed: Array) -> Array:
-        """p^x(e, h): (..., dx) posterior x with base xy = 0."""
+        """p^x(e, h): (..., dx) posterior x, its anchored entries 0 (``frames``)."""
         out = self.estimator_out(self.estimator_net(jnp.concatenate([h, embed], -1)))
-        return jnp.concatenate([jnp.zeros(out.shape[:-1] + (2,), out.dtype), out], -1)
+        x = jnp.concatenate([jnp.zeros(out.shape[:-1] + (2,), out.dtype), out], -1)
+        return without_anchored(x, anchored_mask(self.cfg, self.dims))
 
     def physical(self) -> tuple[Array, Array]:
         """Learned mass () [kg] and diagonal inertia (3,) [kg m^2], both > 0."""
@@ -221,30 +225,39 @@ class InternalModel(nn.Module):
 
     def dynamics_x(self, h: Array, x_prev: Array) -> Array:
         """d^x(h, x): one Euler step of x_prev with network force/torque/joint-velocity change."""
-        out = self.dynamics_out(self.dynamics_net(jnp.concatenate([h, symlog(x_prev)], -1)))
+        seen = symlog(without_anchored(x_prev, anchored_mask(self.cfg, self.dims)))
+        out = self.dynamics_out(self.dynamics_net(jnp.concatenate([h, seen], -1)))
         mass, inertia = self.physical()
         return rigid_body_step(x_prev, out[..., 0:3], out[..., 3:6], out[..., 6:], mass,
                                inertia, self.cfg.dt)
 
     # --- decoder and heads ----------------------------------------------------
+    def _head_input(self, feat: Array) -> Array:
+        """The feature [h, z, symlog(x)] with x's anchored entries zeroed (``frames``)."""
+        c = self.cfg
+        mask = np.concatenate([np.zeros(c.deter + c.stoch_flat, bool),
+                               anchored_mask(c, self.dims)])
+        return without_anchored(feat, mask)
+
     def decode(self, feat: Array) -> tuple[Array, Array]:
         """q(o | y): (..., F) -> symlog-proprio mean (..., P), depth mean (..., H, W)."""
+        feat = self._head_input(feat)
         proprio = self.proprio_out(self.proprio_decoder(feat))
         return proprio, self.depth_decoder(feat)
 
     def reward(self, feat: Array, action: Array) -> tuple[Array, Array]:
         """r(y, a): mean (...,), std (...,)."""
-        mean, std = self.reward_head(jnp.concatenate([feat, action], -1))
+        mean, std = self.reward_head(jnp.concatenate([self._head_input(feat), action], -1))
         return mean[..., 0], std[..., 0]
 
     def value(self, feat: Array) -> tuple[Array, Array]:
         """V(y): mean (...,), std (...,)."""
-        mean, std = self.value_head(feat)
+        mean, std = self.value_head(self._head_input(feat))
         return mean[..., 0], std[..., 0]
 
     def policy(self, feat: Array) -> tuple[Array, Array]:
         """pi_phi(a | y): mean (..., na), std (..., na)."""
-        return self.policy_head(feat)
+        return self.policy_head(self._head_input(feat))
 
     # --- init ---------------------------------------------------------------
     def init_all(self, proprio: Array, depth: Array, action: Array) -> Array:

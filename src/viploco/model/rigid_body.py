@@ -1,7 +1,8 @@
 """Rigid-body prior d^x: one explicit Euler step of the kinodynamic CoM state.
 
-State layout (dx = 12 + 2 nj): pos (3, world) [m], rpy (3) [rad], lin vel (3,
-world) [m/s], ang vel (3, body) [rad/s], q (nj) [rad], q̇ (nj) [rad/s].
+State layout (dx = 12 + 2 nj): pos (3) [m], rpy (3) [rad], lin vel (3) [m/s], ang vel
+(3, body) [rad/s], q (nj) [rad], q̇ (nj) [rad/s]; position, yaw and linear velocity in the
+anchor's heading frame (``viploco.model.frames``; gravity is along -z in it as in the world).
 Euler angles are roll-pitch-yaw with R = Rz(yaw) Ry(pitch) Rx(roll).
 
 With force F (world frame) [N], torque tau (body frame) [N m], joint-velocity
@@ -67,7 +68,7 @@ def rigid_body_step(
 
     Args:
       x: (..., dx) kinodynamic state.
-      force: (..., 3) world-frame force [N].
+      force: (..., 3) force [N] in the frame of the position and velocity.
       torque: (..., 3) body-frame torque [N m].
       qd_change: (..., nj) joint-velocity change over the step [rad/s].
       mass: () mass [kg], > 0.

@@ -1,18 +1,19 @@
 """Pytrees of the internal model: parameters, model state, step statistics, batch.
 
 Kinodynamic state layout (``x``, size dx = 12 + 2 nj), as the env's ``com_state``:
-base position (3) [m], roll-pitch-yaw (3) [rad], linear velocity (3, world frame)
-[m/s], angular velocity (3, body frame) [rad/s], joint positions q (nj) [rad],
-joint velocities q̇ (nj) [rad/s].
+base position (3) [m], roll-pitch-yaw (3) [rad], linear velocity (3) [m/s], angular
+velocity (3, body frame) [rad/s], joint positions q (nj) [rad], joint velocities q̇ (nj)
+[rad/s]. The env's ``com_state`` is in the world frame.
 
-**Position convention (translation invariance).** Inside the model, the base
-position is expressed relative to the base *xy* of the most recent posterior
-step (the "anchor"); z stays the world height. Hence a posterior x has
-``x[0:2] == 0`` exactly, and a prior x after k imagined steps carries the xy
-displacement accumulated since the anchor. Training targets follow the same
-rule (see ``viploco.model.losses.com_targets``): the posterior target at t is
-``com_state[t]`` with xy set to 0, the prior target at t is ``com_state[t]``
-with xy replaced by ``com_state[t, :2] - com_state[t-1, :2]``.
+**Anchor convention (``viploco.model.frames``).** Inside the model, x is seen from the
+*anchor*, the most recent posterior step: the base xy, the yaw (with
+``InternalModelConfig.heading_frame``, the default) and the angles of joints without a
+position range (``ModelDims.unbounded_joints``: wheels) are relative to the anchor, and the
+base velocity and displacement are expressed in the anchor's heading frame (rotated by -yaw
+about z). Hence a posterior x has these entries at 0 exactly, and a prior x after k imagined
+steps carries the change accumulated since the anchor; z stays the world height. Training
+targets follow the same rule (``viploco.model.frames.com_targets``), and the networks never
+read the anchored entries.
 """
 
 from __future__ import annotations

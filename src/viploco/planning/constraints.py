@@ -33,7 +33,9 @@ class StateLayout:
     """Where the pieces of the kinodynamic state x sit (static, hashable).
 
     Each field is a ``(start, stop)`` slice into x. Use :meth:`standard` for the project
-    layout ``x = [pos 3, rpy 3, lin vel 3 (world), ang vel 3 (body), q nj, q̇ nj]``.
+    layout ``x = [pos 3, rpy 3, lin vel 3, ang vel 3 (body), q nj, q̇ nj]``, position, yaw
+    and velocity in the frame of the model's anchor (``viploco.model.frames``): rotating the
+    velocity by rpy still gives the base frame.
     """
 
     rpy: tuple[int, int]
@@ -47,8 +49,8 @@ class StateLayout:
     qd: tuple[int, int]
     """Joint velocities [rad/s]."""
     lin_vel_in_world: bool = True
-    """True: ``lin_vel`` is in the world frame and is rotated into the base frame (with
-    ``rpy``) before it is bounded. False: it already is in the base frame."""
+    """True: ``lin_vel`` is in the world (or anchor) frame and is rotated into the base
+    frame (with ``rpy``) before it is bounded. False: it already is in the base frame."""
 
     @classmethod
     def standard(cls, num_joints: int) -> StateLayout:

@@ -139,6 +139,12 @@ class RobotSpec:
         return np.array([k == "position" for k in self.joint_kinds])
 
     @property
+    def unbounded_joints(self) -> tuple[int, ...]:
+        """Indices of the joints without a position range: the velocity-controlled ones
+        (wheels; their MJCF hinges are unlimited, ``tests/robots``)."""
+        return tuple(int(i) for i in np.flatnonzero(~self.is_position))
+
+    @property
     def camera_pitch_rad(self) -> float:
         return math.radians(self.camera.pitch_deg)
 

@@ -149,7 +149,8 @@ class Trainer:
         self.proprio_dim = shapes["proprio"][0]
         self.model_dims = im.ModelDims(proprio=self.proprio_dim, action=self.num_actions,
                                        joints=(self.com_dim - 12) // 2,
-                                       depth_hw=depth_hw if self.use_model else (64, 64))
+                                       depth_hw=depth_hw if self.use_model else (64, 64),
+                                       unbounded_joints=e.spec.unbounded_joints)
         horizon = cfg.model.imag_horizon
         feat_dim = (cfg.model.deter + horizon * self.com_dim) if self.use_model else 1
         self.obs_dims = ObsDims(proprio=self.proprio_dim, privileged=shapes["privileged"][0],
