@@ -204,3 +204,29 @@ def test_bench_depth_smoke():
     out = bench_depth(envs=8, repeats=2, seed=0)
     assert out["envs"] == 8 and out["ms_per_batch"] > 0 and out["num_boxes"] == 16
     assert 0.0 < out["mean_depth"] <= 2.0
+
+
+def test_env_camera_applies_the_configured_noise():
+    """The env's depth hook (what the env renders) uses the DepthConfig noise fields: off
+    by default (the same image for any key), pixel noise per key when set, the held image
+    for a dropped frame."""
+    from viploco.env.tile_terrain import TileTerrainConfig, TileTerrainHooks
+
+    tile = generate(TerrainType.CLIMB, 5, jax.random.PRNGKey(0),
+                    dataclasses.replace(quadruped_terrain(), rough_boxes=0))
+    small = DepthConfig(height=16, width=16)
+    pose = (jnp.array([0.0, 0.0, 0.3]), IDENTITY, jnp.asarray(0.5), jnp.array([0.3, 0.0, 0.0]))
+    held = jnp.full((16, 16), 0.25)
+
+    def image(depth_cfg: DepthConfig, seed: int) -> np.ndarray:
+        hooks = TileTerrainHooks(TileTerrainConfig(depth=depth_cfg), far=2.0)
+        return np.asarray(hooks.depth(tile, *pose, 2.0, jax.random.PRNGKey(seed), held))
+
+    clean = image(small, 0)
+    np.testing.assert_array_equal(clean, image(small, 1))
+    assert np.ptp(clean) > 0.1  # the block is in view
+    noisy_cfg = dataclasses.replace(small, noise_std=0.05)
+    a, b = image(noisy_cfg, 0), image(noisy_cfg, 1)
+    assert 0.005 < np.abs(a - clean).mean() < 0.05 and not np.array_equal(a, b)
+    np.testing.assert_array_equal(image(dataclasses.replace(small, frame_drop_prob=1.0), 0),
+                                  held)

@@ -49,19 +49,51 @@ def test_surface_height_on_pitched_box(ramp):
     assert queries.surface_height(terrain, jnp.zeros((2, 5, 2))).shape == (2, 5)
 
 
-def test_on_edge_at_stair_nose_not_mid_tread(stairs):
+def test_on_edge_at_stair_noses_and_risers(stairs):
     rise, tread, x0 = 0.14, 0.30, 1.5
     top = 3 * rise  # step 2 (third step) top
     pts = jnp.array([
         [x0 + 2 * tread + 0.02, 0.0, top + 0.02],  # on the nose of step 2
-        [x0 + 2.5 * tread, 0.0, top + 0.02],  # mid-tread
+        [x0 + 2.5 * tread, 0.0, top + 0.02],  # mid-tread: 0.15 m before the next riser
         [x0 + 3 * tread - 0.02, 0.0, top + 0.02],  # inner corner (back of step 2's tread)
         [x0 + 2 * tread + 0.02, 0.0, top + 0.5],  # above the nose, in the air
         [x0 - 0.5, 0.0, 0.02],  # platform, far from the first nose
-        [x0 - 0.03, 0.0, 0.02],  # platform, just before the first riser: the plane is no box
+        [x0 - 0.03, 0.0, 0.02],  # platform, just before the first riser (its lower side)
+        [x0 - 0.25, 0.0, 0.02],  # platform, beyond the lower-side band (0.2 m)
+        [x0 + 2 * tread + 0.02, 3.8, top + 0.02],  # nose, 2 cm inside the steps' y side
     ])
-    assert queries.on_edge(stairs, pts).tolist() == [True, False, True, False, False, False]
-    assert queries.on_edge(stairs, pts[:2], margin=0.2).tolist() == [True, True]
+    # a 0.30 m tread lies almost wholly in the bands (as in the public mask; feet_edge is
+    # off on stairs): only a narrower lower-side band frees the middle of the tread
+    assert queries.on_edge(stairs, pts).tolist() == [True, True, True, False, False, True,
+                                                     False, True]
+    assert queries.on_edge(stairs, pts, low_margin=0.1).tolist() == [
+        True, False, True, False, False, True, False, True]
+    assert not queries.on_edge(stairs, pts[5:6], low_margin=0.0)[0]
+
+
+def test_on_edge_band_around_a_climb_block():
+    """A level-9 climb block (0.54 m): the band covers the 5 cm on top of the riser and the
+    drop and 0.2 m of ground in front of the riser and after the drop (the public mask's
+    lower side, 0.15-0.25 m), x only: not the block's y sides, not its middle."""
+    cfg = dataclasses.replace(CLEAN, climb_length=(1.1, 1.1000001))
+    t = generate(TerrainType.CLIMB, 9, jax.random.PRNGKey(0), cfg)
+    xs = np.round(np.arange(1.5, 3.6, 0.01), 3)
+    h = np.asarray(queries.surface_height(t, jnp.stack([jnp.asarray(xs), jnp.zeros(len(xs))],
+                                                       -1)))
+    feet = jnp.asarray(np.stack([xs, np.zeros_like(xs), h + 0.02], -1), jnp.float32)
+    edge = np.asarray(queries.on_edge(t, feet))
+    spans, start = [], None
+    for x, e, nxt in zip(xs, edge, np.append(edge[1:], False)):
+        start = x if e and start is None else start
+        if e and not nxt:
+            spans.append((start, x))
+            start = None
+    (a0, a1), (b0, b1) = spans  # riser at 2.0, drop at 3.1
+    assert (a0, a1) == pytest.approx((1.80, 2.05), abs=0.011)
+    assert (b0, b1) == pytest.approx((3.05, 3.30), abs=0.011)
+    top = float(h[np.argmin(np.abs(xs - 2.5))])
+    side = jnp.array([[2.5, y, top + 0.02] for y in (0.0, 2.47, 2.6)], jnp.float32)
+    assert not np.asarray(queries.on_edge(t, side)).any()
 
 
 def test_on_edge_only_for_edge_boxes(ramp):

@@ -36,6 +36,9 @@ from viploco.robots.model import build_mj_model, feet_only
 from viploco.robots.spec import RobotSpec, load_spec
 from viploco.sensing.camera import quat_to_rot
 
+_DEPTH_NOISE_STREAM = 0x0DE9
+"""``fold_in`` constant of the depth camera's noise stream (``DepthConfig`` noise fields)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class _Consts:
@@ -405,9 +408,11 @@ class LocomotionEnv:
         com_state = jnp.concatenate([qpos[0:3], rpy, qvel[0:3], qvel[3:6], q, qd])
         yaw = rpy[2]
         scan = self.terrain.scan(info.terrain, qpos[0:3], yaw, s.height_norm)
+        # the camera's noise stream: its own derivation of the running key (fold_in, never
+        # one of the key's splits that the next step draws from)
         render = lambda: self.terrain.depth(
             info.terrain, qpos[0:3], qpos[3:7], info.camera_pitch, jnp.asarray(s.camera.pos),
-            s.camera.far)
+            s.camera.far, jax.random.fold_in(info.key, _DEPTH_NOISE_STREAM), info.depth)
         if isinstance(refresh_depth, bool):
             depth = render() if refresh_depth else info.depth
         else:

@@ -41,7 +41,11 @@ class TerrainHooks(Protocol):
     def scan(self, terrain: Any, base_pos: jax.Array, yaw: jax.Array,
              height_norm: float) -> jax.Array: ...
     def depth(self, terrain: Any, base_pos: jax.Array, base_quat: jax.Array, pitch: jax.Array,
-              mount_pos: jax.Array, far: float) -> jax.Array: ...
+              mount_pos: jax.Array, far: float, key: jax.Array,
+              previous: jax.Array) -> jax.Array:
+        """Normalised depth image; ``key`` feeds the camera's noise model, ``previous`` (the
+        held image) is what a dropped frame returns."""
+        ...
     def next_episode(self, terrain: Any, walked: jax.Array, commanded: jax.Array,
                      key: jax.Array) -> Any: ...
 
@@ -88,7 +92,8 @@ class FlatTerrainHooks:
         return jnp.full((187,), jnp.clip(base_pos[2] - height_norm, -1.0, 1.0) * 5.0)
 
     def depth(self, terrain: Any, base_pos: jax.Array, base_quat: jax.Array, pitch: jax.Array,
-              mount_pos: jax.Array, far: float) -> jax.Array:
+              mount_pos: jax.Array, far: float, key: jax.Array,
+              previous: jax.Array) -> jax.Array:
         return jnp.zeros((0, 0))
 
     def next_episode(self, terrain: Any, walked: jax.Array, commanded: jax.Array,

@@ -26,7 +26,7 @@ from mujoco import mjx
 
 from viploco.robots.model import RobotIndex
 from viploco.sensing.camera import camera_pose
-from viploco.sensing.depth import DepthConfig, normalize_depth, render_depth
+from viploco.sensing.depth import DepthConfig, apply_noise, normalize_depth, render_depth
 from viploco.sensing.scandots import ScanConfig, scan_dots
 from viploco.terrain import queries
 from viploco.terrain.curriculum import CurriculumConfig, update_levels
@@ -63,6 +63,9 @@ class TileTerrainConfig:
     the solver (evaluation's full contacts) always use the shared window."""
     edge_margin: float = 0.05
     """Horizontal distance to a box's top edge within which a foot is 'on an edge' [m]."""
+    edge_low_margin: float = 0.2
+    """Reach of the edge band on a riser's or drop's lower side [m] (the public mask's
+    0.15-0.25 m; ``viploco.terrain.queries.on_edge``)."""
     depth: DepthConfig = DepthConfig()
     scan: ScanConfig = ScanConfig()
 
@@ -72,6 +75,8 @@ class TileTerrainConfig:
         if self.slots_per_foot is not None and self.slots_per_foot < 0:
             raise ValueError("TileTerrainConfig.slots_per_foot must be >= 0 (0 = shared window) "
                              "or None (the robot's choice)")
+        if self.edge_margin < 0 or self.edge_low_margin < 0:
+            raise ValueError("TileTerrainConfig.edge_margin and edge_low_margin must be >= 0 [m]")
         if not 0 <= self.initial_level < NUM_LEVELS:
             raise ValueError(f"TileTerrainConfig.initial_level must be in 0..{NUM_LEVELS - 1}")
 
@@ -142,7 +147,8 @@ class TileTerrainHooks:
         return sys.tree_replace({"geom_pos": pos, "geom_size": size, "geom_quat": quat})
 
     def feet_on_edge(self, terrain: Terrain, feet_pos: jax.Array) -> jax.Array:
-        return queries.on_edge(terrain, feet_pos, margin=self.cfg.edge_margin)
+        return queries.on_edge(terrain, feet_pos, margin=self.cfg.edge_margin,
+                               low_margin=self.cfg.edge_low_margin)
 
     def touches(self, terrain: Terrain, points: jax.Array, radius: jax.Array) -> jax.Array:
         return queries.touches(terrain, points, radius)
@@ -159,9 +165,16 @@ class TileTerrainHooks:
         return scan_dots(terrain, base_pos, yaw, height_norm, self.cfg.scan)
 
     def depth(self, terrain: Terrain, base_pos: jax.Array, base_quat: jax.Array,
-              pitch: jax.Array, mount_pos: jax.Array, far: float) -> jax.Array:
+              pitch: jax.Array, mount_pos: jax.Array, far: float, key: jax.Array,
+              previous: jax.Array) -> jax.Array:
         cam_pos, cam_rot = camera_pose(base_pos, base_quat, mount_pos, pitch)
-        return normalize_depth(render_depth(terrain, cam_pos, cam_rot, self.depth_cfg), far)
+        c = self.depth_cfg
+        k_pixels, k_frame = jax.random.split(key)
+        metric = apply_noise(render_depth(terrain, cam_pos, cam_rot, c), k_pixels, c)
+        image = normalize_depth(metric, far)
+        if c.frame_drop_prob > 0.0:  # a dropped frame: the camera hands the held image again
+            image = jnp.where(jax.random.bernoulli(k_frame, c.frame_drop_prob), previous, image)
+        return image
 
     def next_episode(self, terrain: Terrain, walked: jax.Array, commanded: jax.Array,
                      key: jax.Array) -> Terrain:

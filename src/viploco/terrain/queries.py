@@ -60,23 +60,34 @@ def surface_height(terrain: Terrain, xy: jax.Array) -> jax.Array:
 
 
 def on_edge(terrain: Terrain, points: jax.Array, margin: float = 0.05,
-            z_tol: float = 0.05) -> jax.Array:
+            z_tol: float = 0.05, low_margin: float = 0.2) -> jax.Array:
     """Which points ``(F, 3)`` [m] are on an edge -> ``(F,)`` bool.
 
-    A point is on an edge when, for some active box with ``box_edge``, it lies within
-    ``margin`` horizontally (in the box frame, either side) of the boundary of the box's top
-    face and within ``z_tol`` of the top face's height. Edge boxes are assumed upright (their
-    top face is the box's +z face). Between adjacent stair steps both the nose of the upper
-    step and the inner corner of the lower step (the back of its top face) count, as in the
-    public edge mask, which marks the cells on both sides of a step.
+    The public edge mask marks, along x only, the heightfield cells on both sides of every
+    riser or drop: ~0.05-0.15 m on the upper side and 0.15-0.25 m on the lower side (the
+    vertices its trimesh conversion moves, dilated by one 0.1 m cell). Here, for some active
+    box with ``box_edge`` (assumed upright, its top face the +z face), a point is on an edge
+    when its y lies within the box's y extent and either
+
+    * it is within ``z_tol`` of the top face's height and within ``margin`` of the top face's
+      x boundary (either side): the nose of a step, the lip of a gap, the top of a block; or
+    * it is below the top face (by more than ``z_tol``) and at most ``low_margin`` beyond one
+      of the box's x faces: the ground in front of a riser, the foot of a block, the face
+      itself (a stumble).
+
+    Between adjacent stair steps both the nose of the upper step and the inner corner of the
+    lower step (the back of its top face, in front of the next riser) count.
     """
     o = to_box_frame(terrain.box_center, terrain.box_rot, points)  # (F, NB, 3)
     h = terrain.box_half[None]
     ax, ay = jnp.abs(o[..., 0]), jnp.abs(o[..., 1])
-    outer = (ax <= h[..., 0] + margin) & (ay <= h[..., 1] + margin)
-    inner = (ax < h[..., 0] - margin) & (ay < h[..., 1] - margin)
+    within_y = ay <= h[..., 1]
+    top_band = (ax <= h[..., 0] + margin) & (ax >= h[..., 0] - margin)
     near_top = jnp.abs(o[..., 2] - h[..., 2]) <= z_tol
-    flag = outer & ~inner & near_top & (terrain.box_edge & terrain.box_active)[None]
+    low_band = (ax > h[..., 0]) & (ax <= h[..., 0] + low_margin)
+    below_top = o[..., 2] < h[..., 2] - z_tol
+    flag = within_y & ((top_band & near_top) | (low_band & below_top))
+    flag = flag & (terrain.box_edge & terrain.box_active)[None]
     return jnp.any(flag, axis=-1)
 
 
