@@ -239,3 +239,17 @@ def test_networks_do_not_read_the_anchored_entries(train_run, make_inputs, dims)
     post, _, _ = observe_step(p, **inp, key=jax.random.PRNGKey(10))
     np.testing.assert_array_equal(np.asarray(post.x)[:, anchored], 0.0)
     assert np.abs(np.asarray(post.x)[:, 2:5]).min() > 0  # the rest is estimated
+
+
+def test_networks_read_anchored_restores_the_old_inputs(params, make_inputs, cfg) -> None:
+    """``networks_read_anchored`` (bundles trained before 2026-12-18) feeds the anchored
+    entries to the networks again: shifting the base xy then changes the GRU state."""
+    import dataclasses
+
+    old = params.replace(cfg=dataclasses.replace(cfg, networks_read_anchored=True))
+    inp = make_inputs(jax.random.PRNGKey(8))
+    state, action = inp["prev_state"], inp["prev_action"]
+    noise = prior_noise(old, jax.random.PRNGKey(9), (action.shape[0],))
+    step = jax.jit(lambda s: imagine_step_from_noise(old, s, action, noise).h)
+    moved = state.replace(x=state.x.at[:, 0].add(3.0))
+    assert np.abs(np.asarray(step(moved) - step(state))).max() > 1e-4

@@ -104,6 +104,10 @@ class InternalModelConfig:
     displacement in the anchor's heading. False: world-frame yaw and base velocity, which
     egocentric observations cannot identify where the yaw is free (flat tiles); kept only
     for bundles trained before 2026-12-18 (the built-in Go1 policy)."""
+    networks_read_anchored: bool = False
+    """True: the GRU, d^x and the heads also read x's anchored entries (``frames``), whose
+    weights training never reaches (those entries are 0 in every x it feeds them); as bundles
+    trained before 2026-12-18 did, whose actors learned on the imagined x's this gave."""
 
     # --- objective ----------------------------------------------------------
     objective: Annotated[Objective, tyro.conf.EnumChoicesFromValues,

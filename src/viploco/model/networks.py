@@ -195,7 +195,7 @@ class InternalModel(nn.Module):
 
     def step_deter(self, h: Array, z: Array, x: Array, action: Array) -> Array:
         """h_t = g(h_{t-1}, z_{t-1}, x_{t-1}, a_{t-1})."""
-        x = without_anchored(x, anchored_mask(self.cfg, self.dims))
+        x = self._network_view(x)
         inp = self.gru_in(jnp.concatenate([z, symlog(x), action], axis=-1))
         return self.gru(h, inp)
 
@@ -225,16 +225,25 @@ class InternalModel(nn.Module):
 
     def dynamics_x(self, h: Array, x_prev: Array) -> Array:
         """d^x(h, x): one Euler step of x_prev with network force/torque/joint-velocity change."""
-        seen = symlog(without_anchored(x_prev, anchored_mask(self.cfg, self.dims)))
+        seen = symlog(self._network_view(x_prev))
         out = self.dynamics_out(self.dynamics_net(jnp.concatenate([h, seen], -1)))
         mass, inertia = self.physical()
         return rigid_body_step(x_prev, out[..., 0:3], out[..., 3:6], out[..., 6:], mass,
                                inertia, self.cfg.dt)
 
     # --- decoder and heads ----------------------------------------------------
+    def _network_view(self, x: Array) -> Array:
+        """x as the GRU and d^x read it: anchored entries zeroed (``frames``) unless
+        ``cfg.networks_read_anchored``."""
+        if self.cfg.networks_read_anchored:
+            return x
+        return without_anchored(x, anchored_mask(self.cfg, self.dims))
+
     def _head_input(self, feat: Array) -> Array:
-        """The feature [h, z, symlog(x)] with x's anchored entries zeroed (``frames``)."""
+        """The feature [h, z, symlog(x)] as the heads read it (``_network_view`` of x)."""
         c = self.cfg
+        if c.networks_read_anchored:
+            return feat
         mask = np.concatenate([np.zeros(c.deter + c.stoch_flat, bool),
                                anchored_mask(c, self.dims)])
         return without_anchored(feat, mask)
