@@ -28,7 +28,9 @@ between, and a restart (``is_first``) for envs that were just reset.
   planner that reads the current proprioception.
 
 ``info['predicted_com']`` carries the plan's predicted kinodynamic states (H + 1, dx), for
-the Fig-5-style plot.
+the Fig-5-style plot; they are seen from the model's anchor (``viploco.model.frames``: xy,
+yaw and wheel angles relative to it), while the base height, which the plot draws, is
+world z.
 """
 
 from __future__ import annotations
