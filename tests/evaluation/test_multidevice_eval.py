@@ -48,14 +48,15 @@ SCRIPT = textwrap.dedent("""
     # Same per-env dynamics: the first steps agree to float rounding. Later the landing's
     # contact dynamics amplify any rounding difference (a 1e-6 change of qpos at the start
     # grows to ~1 cm within 20 steps on one device too), so later states and the distance
-    # agree to mm only, while the discrete outcomes and the returns agree as on one device.
+    # agree to ~1 cm only (5.8 mm apart on the level-1 cell with jax 0.9.2, at commit
+    # 6bc75b8 and after), while the discrete outcomes and the returns agree as on one device.
     for a, b in zip(res2, res1, strict=True):
         for k in ("success", "terminated", "truncated", "running", "length", "goal_x"):
             np.testing.assert_array_equal(a.per_episode[k], b.per_episode[k], err_msg=k)
         np.testing.assert_allclose(a.per_episode["episode_return"],
                                    b.per_episode["episode_return"], atol=1e-4)
         np.testing.assert_allclose(a.per_episode["distance"], b.per_episode["distance"],
-                                   atol=5e-3)
+                                   atol=1e-2)
         np.testing.assert_allclose(a.trace.qpos[:6], b.trace.qpos[:6], atol=1e-6)
         jax.tree.map(np.testing.assert_array_equal, a.trace.terrain, b.trace.terrain)
 
