@@ -26,7 +26,13 @@ from mujoco import mjx
 
 from viploco.robots.model import RobotIndex
 from viploco.sensing.camera import camera_pose
-from viploco.sensing.depth import DepthConfig, apply_noise, normalize_depth, render_depth
+from viploco.sensing.depth import (
+    DepthConfig,
+    apply_noise,
+    drop_frames,
+    normalize_depth,
+    render_depth,
+)
 from viploco.sensing.scandots import ScanConfig, scan_dots
 from viploco.terrain import queries
 from viploco.terrain.curriculum import CurriculumConfig, update_levels
@@ -172,8 +178,8 @@ class TileTerrainHooks:
         k_pixels, k_frame = jax.random.split(key)
         metric = apply_noise(render_depth(terrain, cam_pos, cam_rot, c), k_pixels, c)
         image = normalize_depth(metric, far)
-        if c.frame_drop_prob > 0.0:  # a dropped frame: the camera hands the held image again
-            image = jnp.where(jax.random.bernoulli(k_frame, c.frame_drop_prob), previous, image)
+        if c.frame_drop_prob > 0.0:  # on the normalised image: ``previous`` is the held one
+            image = drop_frames(image, k_frame, c.frame_drop_prob, previous)
         return image
 
     def next_episode(self, terrain: Terrain, walked: jax.Array, commanded: jax.Array,

@@ -15,7 +15,6 @@ from typing import Any
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from viploco.model.config import InternalModelConfig, ModelDims
 from viploco.model.frames import anchored_mask, without_anchored
@@ -240,13 +239,10 @@ class InternalModel(nn.Module):
         return without_anchored(x, anchored_mask(self.cfg, self.dims))
 
     def _head_input(self, feat: Array) -> Array:
-        """The feature [h, z, symlog(x)] as the heads read it (``_network_view`` of x)."""
-        c = self.cfg
-        if c.networks_read_anchored:
-            return feat
-        mask = np.concatenate([np.zeros(c.deter + c.stoch_flat, bool),
-                               anchored_mask(c, self.dims)])
-        return without_anchored(feat, mask)
+        """The feature [h, z, symlog(x)] as the heads read it (``_network_view`` of its x
+        part; symlog keeps zeros at zero)."""
+        off = self.cfg.deter + self.cfg.stoch_flat
+        return jnp.concatenate([feat[..., :off], self._network_view(feat[..., off:])], -1)
 
     def decode(self, feat: Array) -> tuple[Array, Array]:
         """q(o | y): (..., F) -> symlog-proprio mean (..., P), depth mean (..., H, W)."""

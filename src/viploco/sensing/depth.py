@@ -175,6 +175,13 @@ def apply_noise(depth: jax.Array, key: jax.Array, cfg: DepthConfig,
                         cfg.dropout_value, out)
     out = jnp.clip(out, 0.0, cfg.far)
     if previous is not None and cfg.frame_drop_prob > 0.0:
-        dropped = jax.random.bernoulli(k_frame, cfg.frame_drop_prob, depth.shape[:-2])
-        out = jnp.where(dropped[..., None, None], previous, out)
+        out = drop_frames(out, k_frame, cfg.frame_drop_prob, previous)
     return out
+
+
+def drop_frames(images: jax.Array, key: jax.Array, prob: float,
+                previous: jax.Array) -> jax.Array:
+    """Each image ``(..., H, W)`` replaced by ``previous`` (same shape, any units) with
+    probability ``prob``: a dropped frame hands the held image again."""
+    dropped = jax.random.bernoulli(key, prob, images.shape[:-2])
+    return jnp.where(dropped[..., None, None], previous, images)
