@@ -46,3 +46,14 @@ def test_method_label_names_what_the_config_trains():
     assert label(ModelFeature.H_AND_IMAGINED, Objective.CONSISTENCY) == "vip-loco (consistency)"
     assert label(ModelFeature.H_ONLY) == "wmp"            # not merged with VIP-Loco in Fig. 4
     assert label(ModelFeature.NONE) == "ppo (blind)"
+    from viploco.training.networks import HistoryEncoderKind
+
+    him = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, feature=ModelFeature.NONE),
+                              networks=dataclasses.replace(
+                                  cfg.networks, history_encoder=HistoryEncoderKind.HIM))
+    assert method_label(him) == "him-loco"
+    blind = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, use_depth=False))
+    assert method_label(blind) == "pip-loco"
+    assert method_label(dataclasses.replace(
+        blind, model=dataclasses.replace(blind.model, objective=Objective.CONSISTENCY))
+    ) == "pip-loco (consistency)"

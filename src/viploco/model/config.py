@@ -104,6 +104,10 @@ class InternalModelConfig:
     displacement in the anchor's heading. False: world-frame yaw and base velocity, which
     egocentric observations cannot identify where the yaw is free (flat tiles); kept only
     for bundles trained before 2026-12-18 (the built-in Go1 policy)."""
+    use_depth: bool = True
+    """False: a blind internal model (PIP-Loco's setting, method_numbers: "VIP-Loco without
+    depth"): the embedding is the proprio encoder's alone and there is no depth decoder;
+    the depth image is neither read nor stored."""
     networks_read_anchored: bool = False
     """True: the GRU, d^x and the heads also read x's anchored entries (``frames``), whose
     weights training never reaches (those entries are 0 in every x it feeds them); as bundles

@@ -146,10 +146,11 @@ class InternalModel(nn.Module):
 
     def setup(self) -> None:
         c, d = self.cfg, self.dims
-        stages = d.cnn_stages(c)
+        stages = d.cnn_stages(c) if c.use_depth else 0
         # preprocessing
         self.proprio_encoder = MLP(c.enc_layers, c.enc_units)
-        self.depth_encoder = DepthEncoder(c.cnn_depth, c.cnn_kernel, stages)
+        if c.use_depth:
+            self.depth_encoder = DepthEncoder(c.cnn_depth, c.cnn_kernel, stages)
         # GRU cell g(h, z, x, a)
         self.gru_in = MLP(1, c.hidden)
         self.gru = LayerNormGRU(c.deter)
@@ -173,7 +174,8 @@ class InternalModel(nn.Module):
         # decoder q
         self.proprio_decoder = MLP(c.enc_layers, c.enc_units)
         self.proprio_out = nn.Dense(d.proprio)
-        self.depth_decoder = DepthDecoder(c.cnn_depth, c.cnn_kernel, stages, c.cnn_min_res)
+        if c.use_depth:
+            self.depth_decoder = DepthDecoder(c.cnn_depth, c.cnn_kernel, stages, c.cnn_min_res)
         # heads
         head = dict(layers=c.head_layers, units=c.head_units, std_min=c.head_std_min,
                     std_max=c.head_std_max)
@@ -183,7 +185,10 @@ class InternalModel(nn.Module):
 
     # --- preprocessing --------------------------------------------------------
     def embed(self, proprio: Array, depth: Array) -> Array:
-        """(..., P), (..., H, W) -> (..., E) observation embedding e."""
+        """(..., P), (..., H, W) -> (..., E) observation embedding e (a blind model,
+        ``use_depth`` False, ignores ``depth``)."""
+        if not self.cfg.use_depth:
+            return self.proprio_encoder(symlog(proprio))
         return jnp.concatenate(
             [self.proprio_encoder(symlog(proprio)), self.depth_encoder(depth)], axis=-1)
 
@@ -245,9 +250,12 @@ class InternalModel(nn.Module):
         return jnp.concatenate([feat[..., :off], self._network_view(feat[..., off:])], -1)
 
     def decode(self, feat: Array) -> tuple[Array, Array]:
-        """q(o | y): (..., F) -> symlog-proprio mean (..., P), depth mean (..., H, W)."""
+        """q(o | y): (..., F) -> symlog-proprio mean (..., P), depth mean (..., H, W)
+        (a blind model: (..., 0, 0))."""
         feat = self._head_input(feat)
         proprio = self.proprio_out(self.proprio_decoder(feat))
+        if not self.cfg.use_depth:
+            return proprio, jnp.zeros(feat.shape[:-1] + (0, 0), feat.dtype)
         return proprio, self.depth_decoder(feat)
 
     def reward(self, feat: Array, action: Array) -> tuple[Array, Array]:

@@ -62,7 +62,8 @@ def init_params(key: Array, cfg: InternalModelConfig, dims: ModelDims) -> Intern
     Returns:
       Parameters carrying ``cfg`` and ``dims`` as static fields.
     """
-    dims.cnn_stages(cfg)  # validates the image size early with a clear message
+    if cfg.use_depth:
+        dims.cnn_stages(cfg)  # validates the image size early with a clear message
     return InternalModelParams(variables=_init_variables(key, cfg, dims), cfg=cfg, dims=dims)
 
 

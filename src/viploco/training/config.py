@@ -18,7 +18,7 @@ from viploco.env.config import EnvConfig
 from viploco.env.tile_terrain import TileTerrainConfig
 from viploco.model.config import InternalModelConfig, Objective, small_model_config
 from viploco.robots.model import PhysicsConfig
-from viploco.training.networks import NetworkConfig, small_network_config
+from viploco.training.networks import HistoryEncoderKind, NetworkConfig, small_network_config
 from viploco.training.ppo import PPOConfig
 
 
@@ -94,13 +94,21 @@ class ExperimentConfig:
 def method_label(cfg: ExperimentConfig) -> str:
     """The method a config trains, as results files and Fig. 4 name it: "vip-loco
     (variational)" / "vip-loco (consistency)" (h and imagined states), "wmp" / "wmp
-    (consistency)" (h only), "ppo (blind)" (no internal model in the policy input)."""
+    (consistency)" (h only), "ppo (blind)" (no internal model in the policy input), "him-loco"
+    (no internal model, HIM-Loco's estimator reads the history), "pip-loco" (h and imagined
+    states of a blind internal model, ``model.use_depth`` False)."""
     feature, objective = cfg.train.feature, cfg.model.objective
+    him_estimator = cfg.networks.history_encoder is HistoryEncoderKind.HIM
     if feature is ModelFeature.NONE:
-        return "ppo (blind)"
+        return "him-loco" if him_estimator else "ppo (blind)"
     if feature is ModelFeature.H_ONLY:
-        return "wmp" if objective is Objective.VARIATIONAL else f"wmp ({objective.value})"
-    return f"vip-loco ({objective.value})"
+        label = "wmp" if objective is Objective.VARIATIONAL else f"wmp ({objective.value})"
+    elif not cfg.model.use_depth:
+        label = ("pip-loco" if objective is Objective.VARIATIONAL
+                 else f"pip-loco ({objective.value})")
+    else:
+        label = f"vip-loco ({objective.value})"
+    return f"{label} + him estimator" if him_estimator else label
 
 
 def smoke_preset(robot: str = "go1") -> ExperimentConfig:

@@ -15,7 +15,9 @@ that PPO can never update the internal model, even if the caller forgot to detac
 
 The history encoder is trained end to end by the PPO loss plus the auxiliary
 velocity-estimation MSE (see ``ppo.py``); its velocity slice is exposed by
-``estimated_velocity``.
+``estimated_velocity``. With ``history_encoder = HistoryEncoderKind.HIM`` (the HIM-Loco
+baseline) the actor reads ``[current frame | sg(v_hat, z) | command (| wm)]`` instead, from
+the estimator of ``viploco.training.him``, which its own optimiser trains.
 
 Parameters are an ``ActorCriticParams`` pytree that carries its ``NetworkConfig`` and
 ``ObsDims`` as static (non-leaf) metadata, so the public functions ``actor_dist`` /
@@ -26,21 +28,36 @@ under ``jit`` / ``vmap`` / ``grad`` and with optax.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import functools
 import math
 from collections.abc import Callable, Sequence
+from typing import Annotated
 
 import distrax
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import tyro
 from flax import struct
+
+from viploco.training import him
 
 Array = jax.Array
 
 VELOCITY_DIM = 3  # estimated base linear velocity (x, y, z) [m/s]
 COMMAND_DIM = 3  # (v_x [m/s], v_y [m/s], yaw rate [rad/s])
 NUM_SCAN_DOTS = 187  # 17 x 11 height samples
+
+
+class HistoryEncoderKind(enum.Enum):
+    """How the expert actor reads its proprio history."""
+
+    PPO = "ppo"
+    """An MLP trained end to end by the PPO loss plus the velocity MSE (VIP-Loco, WMP)."""
+    HIM = "him"
+    """HIM-Loco's estimator (``viploco.training.him``), trained by its own loss and detached:
+    the actor reads the current frame and sg(v_hat, z)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,6 +78,12 @@ class NetworkConfig:
     """Initial action standard deviation (state-independent, learned as log-std)."""
     use_model_feature: bool = True
     """False: neither actor nor critic reads the internal model (blind baselines)."""
+    history_encoder: Annotated[HistoryEncoderKind, tyro.conf.EnumChoicesFromValues] = (
+        HistoryEncoderKind.PPO)
+    """ppo: the history MLP trained by the PPO loss (VIP-Loco, WMP); him: HIM-Loco's
+    estimator, trained by its own velocity and contrastive losses, detached from PPO."""
+    him: him.HIMConfig = him.HIMConfig()
+    """The HIM-Loco estimator's sizes (used when history_encoder is HIM)."""
     critic_uses_proprio: bool = True
     """Also feed the latest proprio frame ``history[:, -1]`` to the critic. The paper's
     privileged observation "consists of proprioceptive terms and some extra terms"; the env's
@@ -81,10 +104,18 @@ class NetworkConfig:
         """History-encoder output size: latent + estimated base velocity (32 + 3 = 35)."""
         return self.history_latent_dim + VELOCITY_DIM
 
+    def history_feature_dim(self, frame_dim: int) -> int:
+        """What the actor gets from the history: the PPO encoder's output (35), or with HIM
+        the current frame plus sg(v_hat, z) (P + 19)."""
+        if self.history_encoder is HistoryEncoderKind.HIM:
+            return frame_dim + self.him.out_dim
+        return self.history_out
+
 
 def small_network_config(use_model_feature: bool = True) -> NetworkConfig:
     """A small preset for CPU tests and smoke runs (same structure, narrow layers)."""
     return NetworkConfig(
+        him=him.small_him_config(),
         history_hidden=(32,),
         history_latent_dim=8,
         model_feature_hidden=(16,),
@@ -217,6 +248,8 @@ class ActorCriticParams:
     """Parameters of all expert-policy networks; ``cfg`` and ``dims`` are static metadata."""
 
     history_encoder: dict
+    """The PPO-trained history MLP, or with ``HistoryEncoderKind.HIM`` the HIM estimator
+    (encoder, target, prototypes), which only ``viploco.training.him`` updates."""
     actor: dict
     critic: dict
     actor_model_feature: dict | None
@@ -227,8 +260,9 @@ class ActorCriticParams:
     dims: ObsDims = struct.field(pytree_node=False)
 
 
-def _actor_in_dim(cfg: NetworkConfig) -> int:
-    return cfg.history_out + COMMAND_DIM + (cfg.model_feature_out if cfg.use_model_feature else 0)
+def _actor_in_dim(cfg: NetworkConfig, dims: ObsDims) -> int:
+    return (cfg.history_feature_dim(dims.proprio) + COMMAND_DIM
+            + (cfg.model_feature_out if cfg.use_model_feature else 0))
 
 
 def _critic_in_dim(cfg: NetworkConfig, dims: ObsDims) -> int:
@@ -256,9 +290,13 @@ def _init_actor_critic(key: Array, cfg: NetworkConfig, dims: ObsDims) -> ActorCr
     # 2-core CPU for the smoke networks, 6.1 s jitted: experiments/bench/ac_init_bench.py);
     # the values are bitwise the same.
     k_hist, k_actor, k_critic, k_amf, k_cmf = jax.random.split(key, 5)
-    history = jnp.zeros((1, dims.history_len, dims.proprio))
-    history_params = HistoryEncoder(cfg).init(k_hist, history)
-    actor_params = Actor(cfg, dims.action).init(k_actor, jnp.zeros((1, _actor_in_dim(cfg))))
+    if cfg.history_encoder is HistoryEncoderKind.HIM:
+        history_params = him.init_him(k_hist, cfg.him, dims.history_len, dims.proprio)
+    else:
+        history = jnp.zeros((1, dims.history_len, dims.proprio))
+        history_params = HistoryEncoder(cfg).init(k_hist, history)
+    actor_params = Actor(cfg, dims.action).init(
+        k_actor, jnp.zeros((1, _actor_in_dim(cfg, dims))))
     critic_params = Critic(cfg).init(k_critic, jnp.zeros((1, _critic_in_dim(cfg, dims))))
     actor_mf = critic_mf = None
     if cfg.use_model_feature:
@@ -292,12 +330,21 @@ def _check_obs(params: ActorCriticParams, obs: PolicyObs) -> None:
 
 
 def _encode_history(params: ActorCriticParams, obs: PolicyObs) -> Array:
+    """The actor's history part: (B, history_feature_dim)."""
     _check_obs(params, obs)
-    return HistoryEncoder(params.cfg).apply(params.history_encoder, obs.history)
+    cfg = params.cfg
+    if cfg.history_encoder is HistoryEncoderKind.HIM:
+        est = him.estimate(params.history_encoder, cfg.him, obs.history)
+        return jnp.concatenate([obs.history[..., -1, :], est], axis=-1)
+    return HistoryEncoder(cfg).apply(params.history_encoder, obs.history)
 
 
 def estimated_velocity(params: ActorCriticParams, obs: PolicyObs) -> Array:
-    """(B, 3) base linear velocity estimated by the history encoder [m/s]."""
+    """(B, 3) base linear velocity estimated from the history [m/s] (HIM: detached, and its
+    target is the next step's velocity)."""
+    cfg = params.cfg
+    if cfg.history_encoder is HistoryEncoderKind.HIM:
+        return him.estimate(params.history_encoder, cfg.him, obs.history)[..., :VELOCITY_DIM]
     return _encode_history(params, obs)[..., -VELOCITY_DIM:]
 
 

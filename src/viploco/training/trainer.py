@@ -37,11 +37,13 @@ from viploco.env.state import EnvState
 from viploco.model.latent import symlog
 from viploco.terrain.curriculum import mean_level_per_type
 from viploco.terrain.types import TerrainType
+from viploco.training import him
 from viploco.training import normalization as rs
 from viploco.training.config import ExperimentConfig, ModelFeature
 from viploco.training.distributed import ENV_AXIS, make_mesh, replicated
 from viploco.training.networks import (
     ActorCriticParams,
+    HistoryEncoderKind,
     ObsDims,
     PolicyObs,
     actor_dist,
@@ -96,6 +98,9 @@ class TrainState:
     ac_params: ActorCriticParams
     ppo_opt: optax.OptState
     lr: Array
+    estimator_opt: optax.OptState | None
+    """Optimiser state of the HIM-Loco estimator (None unless
+    ``networks.history_encoder`` is HIM)."""
     model_params: im.InternalModelParams | None
     model_opt: optax.OptState | None
     normalizer: ObsNormalizer
@@ -139,17 +144,18 @@ class Trainer:
         shapes = e.observation_shapes()
         self.num_actions = e.action_size
         self.use_model = cfg.train.feature is not ModelFeature.NONE
-        depth_hw = shapes["depth"]
-        if self.use_model and depth_hw == (0, 0):
+        self.model_sees_depth = self.use_model and cfg.model.use_depth
+        depth_hw = shapes["depth"] if self.model_sees_depth else (0, 0)
+        if self.model_sees_depth and depth_hw == (0, 0):
             raise ValueError(
                 f"terrain {cfg.terrain!r} has no depth camera; the internal model needs one. "
-                "Train on tiles (--terrain mixed, a type, or rough_flat for the flat tile) or use "
-                "--train.feature none")
+                "Train on tiles (--terrain mixed, a type, or rough_flat for the flat tile), use "
+                "a blind model (--model.no-use-depth) or --train.feature none")
         self.com_dim = shapes["com_state"][0]
         self.proprio_dim = shapes["proprio"][0]
         self.model_dims = im.ModelDims(proprio=self.proprio_dim, action=self.num_actions,
                                        joints=(self.com_dim - 12) // 2,
-                                       depth_hw=depth_hw if self.use_model else (64, 64),
+                                       depth_hw=depth_hw,
                                        unbounded_joints=e.spec.unbounded_joints)
         horizon = cfg.model.imag_horizon
         feat_dim = (cfg.model.deter + horizon * self.com_dim) if self.use_model else 1
@@ -158,6 +164,9 @@ class Trainer:
                                 history_len=shapes["history"][0], scan=shapes["scan"][0])
         self.net_cfg = dataclasses.replace(cfg.networks, use_model_feature=self.use_model)
         self.ppo_opt = make_ppo_optimizer(cfg.ppo)
+        self.use_him = cfg.networks.history_encoder is HistoryEncoderKind.HIM
+        self.him_opt = (him.make_him_optimizer(cfg.networks.him, cfg.ppo.learning_rate)
+                        if self.use_him else None)
         self.model_opt = im.make_optimizer(cfg.model) if self.use_model else None
         self.iteration = jax.jit(self._iteration, donate_argnums=0)
 
@@ -182,7 +191,9 @@ class Trainer:
         ts = TrainState(
             env=env_state, model_state=y0, model_prev_action=jnp.zeros((B, self.num_actions)),
             is_first=jnp.ones((B,), bool), ac_params=ac, ppo_opt=self.ppo_opt.init(ac),
-            lr=jnp.float32(cfg.ppo.learning_rate), model_params=model_params,
+            lr=jnp.float32(cfg.ppo.learning_rate),
+            estimator_opt=self.him_opt.init(ac.history_encoder) if self.use_him else None,
+            model_params=model_params,
             model_opt=model_opt,
             normalizer=ObsNormalizer(rs.RunningStats.init(self.proprio_dim),
                                      rs.RunningStats.init(self.obs_dims.privileged)),
@@ -215,6 +226,7 @@ class Trainer:
             model_prev_action=put(ts.model_prev_action, by_env),
             is_first=put(ts.is_first, by_env), buffer=buffer,
             ac_params=put(ts.ac_params, rep), ppo_opt=put(ts.ppo_opt, rep), lr=put(ts.lr, rep),
+            estimator_opt=put(ts.estimator_opt, rep),
             model_params=put(ts.model_params, rep), model_opt=put(ts.model_opt, rep),
             normalizer=put(ts.normalizer, rep), key=put(ts.key, rep),
             iteration=put(ts.iteration, rep), env_steps=put(ts.env_steps, rep))
@@ -264,6 +276,8 @@ class Trainer:
         cfg, e = self.cfg, self.env
         B = cfg.train.num_envs
         key, k_roll, k_ppo, k_model = jax.random.split(ts.key, 4)
+        # a separate stream for the HIM update: the other methods' draws stay as they were
+        k_him = jax.random.fold_in(k_ppo, 1)
         step_env = jax.vmap(e.step, in_axes=(0, 0, None))
         feat0 = self.initial_feature(ts.model_params, B)
 
@@ -277,7 +291,9 @@ class Trainer:
                 feat = self.model_feature(y, X)
             else:
                 feat = feat0
-            m_obs = (o.proprio, o.depth, o.com_state, is_first)
+            # a blind model stores no image: (B, 0, 0)
+            depth = o.depth if self.model_sees_depth else o.depth[..., :0, :0]
+            m_obs = (o.proprio, depth, o.com_state, is_first)
 
             def policy_step(c, inp):
                 env_state, feat, first_next, r_sum, a0, a0_mean = c
@@ -331,6 +347,11 @@ class Trainer:
                          true_lin_vel=trs["lin_vel"])
         ac, ppo_opt, lr, ppo_metrics = ppo_update(ts.ac_params, ts.ppo_opt, ts.lr, batch, k_ppo,
                                                   cfg.ppo)
+        estimator_opt, him_metrics = ts.estimator_opt, {}
+        if self.use_him:
+            estimator, estimator_opt, him_metrics = self._him_update(
+                ac, ts.estimator_opt, trs, env_state, ts.normalizer, lr, k_him)
+            ac = ac.replace(history_encoder=estimator)
         normalizer = ObsNormalizer(rs.update(ts.normalizer.proprio, trs["proprio_raw"]),
                                    rs.update(ts.normalizer.privileged, trs["priv_raw"]))
 
@@ -354,13 +375,29 @@ class Trainer:
         metrics["train/reward_per_step"] = jnp.mean(trs["reward"])
         metrics.update({f"ppo/{k}": v for k, v in ppo_metrics.items()})
         metrics.update(model_metrics)
+        metrics.update(him_metrics)
         metrics.update(rate_metrics)
         metrics.update(self._terrain_metrics(env_state))
         new = ts.replace(env=env_state, model_state=y, model_prev_action=prev_a,
                          is_first=is_first, ac_params=ac, ppo_opt=ppo_opt, lr=lr,
+                         estimator_opt=estimator_opt,
                          model_params=model_params, model_opt=model_opt, normalizer=normalizer,
                          buffer=buffer, key=key, iteration=ts.iteration + 1, env_steps=env_steps)
         return new, metrics
+
+    def _him_update(self, ac: ActorCriticParams, opt: optax.OptState, trs: dict[str, Any],
+                    last_env: EnvState, normalizer: ObsNormalizer, lr: Array, key: Array):
+        """The HIM-Loco estimator's update on this rollout: for each step t the history the
+        actor saw, the next step's proprio frame and true velocity (from the state after the
+        rollout for the last step), steps that ended an episode left out."""
+        # the rollout's histories are normalised with its statistics; so is the last frame
+        last_frame = rs.normalize(normalizer.proprio, last_env.obs.history)[:, -1]
+        batch = him.next_step_batch(trs["obs"].history, trs["lin_vel"],
+                                    trs["done"] | trs["trunc"], last_frame,
+                                    last_env.obs.privileged[:, :3])
+        p = self.cfg.ppo
+        return him.him_update(ac.history_encoder, opt, batch, key, self.cfg.networks.him, lr,
+                              p.num_epochs, p.num_minibatches)
 
     @staticmethod
     def _feature_rate(trs: dict[str, Any]) -> dict[str, Array]:
