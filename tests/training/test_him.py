@@ -1,5 +1,5 @@
 """HIM-Loco baseline: the estimator's Sinkhorn, losses and transitions by hand; PPO never moves
-it; one training iteration trains it, and its bundle acts as it was trained."""
+it (a training run of it: tests/training/test_baselines.py)."""
 
 from __future__ import annotations
 
@@ -151,30 +151,3 @@ def test_config_rejects_bad_values():
     with pytest.raises(ValueError, match="learning_rate"):
         him.HIMConfig(learning_rate=-1.0)
 
-
-def test_a_him_loco_run_trains_the_estimator_and_its_bundle_acts_the_same(tmp_path):
-    from viploco.training.config import ModelFeature, method_label, smoke_preset
-    from viploco.training.export import export_policy, load_policy
-    from viploco.training.trainer import Trainer
-
-    cfg = smoke_preset("go1")
-    cfg = dataclasses.replace(
-        cfg, terrain="flat",
-        networks=dataclasses.replace(cfg.networks, history_encoder=HistoryEncoderKind.HIM),
-        train=dataclasses.replace(cfg.train, feature=ModelFeature.NONE))
-    assert method_label(cfg) == "him-loco"
-    tr = Trainer(cfg)
-    ts = tr.init(jax.random.PRNGKey(0))
-    before = jax.tree.map(np.asarray, ts.ac_params.history_encoder)
-    ts, met = tr.iteration(ts)
-    for name in ("him/velocity_loss", "him/swap_loss"):
-        assert np.isfinite(float(met[name])) and float(met[name]) > 0.0
-    assert 0.0 < float(met["him/valid_fraction"]) <= 1.0
-    moved = jax.tree.map(lambda a, b: float(np.abs(a - np.asarray(b)).max()), before,
-                         ts.ac_params.history_encoder)
-    assert min(jax.tree.leaves(moved)) > 0.0          # encoder, target and prototypes train
-    bundle, _ = load_policy(export_policy(tr, ts, tmp_path / "policy"), robot="go1")
-    assert bundle.cfg.networks.history_encoder is HistoryEncoderKind.HIM
-    obs = tr.policy_obs(ts.normalizer, ts.env, tr.initial_feature(None, cfg.train.num_envs))
-    np.testing.assert_allclose(np.asarray(actor_dist(bundle.ac_params, obs).mean()),
-                               np.asarray(actor_dist(ts.ac_params, obs).mean()), atol=2e-2)

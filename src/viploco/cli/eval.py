@@ -13,7 +13,8 @@ pass several results files to ``python -m viploco.evaluation.plots`` to overlay 
 evaluated, else the first cell) and, with ``--video``, an mp4 of that episode. Success = the
 base passes the tile's goal x (beyond its obstacles) before any failure termination within
 the episode (timeout before the goal = failure); ``success_no_fall_rate`` also requires no
-fall after the goal. The ``method`` label comes from the policy's config (vip-loco, wmp, ppo).
+fall after the goal. The ``method`` label comes from the policy's config (vip-loco,
+pip-loco, wmp, him-loco, ppo: ``viploco.training.config.method_label``).
 
 By default every (terrain, level) cell runs in ONE compiled rollout of terrains x levels x
 episodes parallel envs (paper preset: 6 x 10 x 20 = 1200); ``--no-batch-cells`` runs one
