@@ -29,13 +29,13 @@ PPO's gradient with respect to them is exactly zero, so PPO's Adam leaves them u
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
 
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
+
+from viploco.training.mlp import MLP
 
 Array = jax.Array
 
@@ -96,23 +96,12 @@ def _unit(x: Array) -> Array:
     return x / jnp.maximum(jnp.linalg.norm(x, axis=-1, keepdims=True), 1e-12)
 
 
-class _ELUMLP(nn.Module):
-    hidden: Sequence[int]
-    out: int
-
-    @nn.compact
-    def __call__(self, x: Array) -> Array:
-        for width in self.hidden:
-            x = nn.elu(nn.Dense(width)(x))
-        return nn.Dense(self.out)(x)
-
-
 def init_him(key: Array, cfg: HIMConfig, history_len: int, frame_dim: int) -> dict:
     """Parameters ``{"encoder", "target", "prototypes" (K, latent)}`` from one key."""
     k_enc, k_tar, k_proto = jax.random.split(key, 3)
-    enc = _ELUMLP(cfg.encoder_hidden, cfg.out_dim).init(
+    enc = MLP(cfg.encoder_hidden, cfg.out_dim).init(
         k_enc, jnp.zeros((1, history_len * frame_dim)))
-    tar = _ELUMLP(cfg.target_hidden, cfg.latent_dim).init(k_tar, jnp.zeros((1, frame_dim)))
+    tar = MLP(cfg.target_hidden, cfg.latent_dim).init(k_tar, jnp.zeros((1, frame_dim)))
     # torch.nn.Embedding's initialisation: standard normal rows
     proto = jax.random.normal(k_proto, (cfg.prototypes, cfg.latent_dim))
     return {"encoder": enc, "target": tar, "prototypes": proto}
@@ -121,7 +110,7 @@ def init_him(key: Array, cfg: HIMConfig, history_len: int, frame_dim: int) -> di
 def encode(params: dict, cfg: HIMConfig, history: Array) -> tuple[Array, Array]:
     """(..., T, P) normalised history -> (estimated velocity (..., 3) [m/s], unit z (..., L))."""
     flat = history.reshape(history.shape[:-2] + (-1,))
-    out = _ELUMLP(cfg.encoder_hidden, cfg.out_dim).apply(params["encoder"], flat)
+    out = MLP(cfg.encoder_hidden, cfg.out_dim).apply(params["encoder"], flat)
     return out[..., :VELOCITY_DIM], _unit(out[..., VELOCITY_DIM:])
 
 
@@ -190,7 +179,7 @@ def him_loss(params: dict, batch: HIMBatch, cfg: HIMConfig) -> tuple[Array, dict
     w = batch.valid.astype(jnp.float32)
     count = jnp.maximum(jnp.sum(w), 1.0)
     vel, z_s = encode(params, cfg, batch.history)
-    z_t = _unit(_ELUMLP(cfg.target_hidden, cfg.latent_dim).apply(params["target"],
+    z_t = _unit(MLP(cfg.target_hidden, cfg.latent_dim).apply(params["target"],
                                                                  batch.next_frame))
     proto = _unit(params["prototypes"])
     s_s, s_t = z_s @ proto.T, z_t @ proto.T

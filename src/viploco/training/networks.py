@@ -31,7 +31,6 @@ import dataclasses
 import enum
 import functools
 import math
-from collections.abc import Callable, Sequence
 from typing import Annotated
 
 import distrax
@@ -42,6 +41,7 @@ import tyro
 from flax import struct
 
 from viploco.training import him
+from viploco.training.mlp import MLP
 
 Array = jax.Array
 
@@ -173,24 +173,6 @@ class PolicyObs:
 
 
 # ----------------------------------------------------------------------------- modules
-
-
-def _hidden_init() -> Callable[..., Array]:
-    return nn.initializers.orthogonal(math.sqrt(2.0))
-
-
-class MLP(nn.Module):
-    """ELU MLP with a linear output layer (orthogonal init; output gain ``out_scale``)."""
-
-    hidden: Sequence[int]
-    out: int
-    out_scale: float = 1.0
-
-    @nn.compact
-    def __call__(self, x: Array) -> Array:
-        for width in self.hidden:
-            x = nn.elu(nn.Dense(width, kernel_init=_hidden_init())(x))
-        return nn.Dense(self.out, kernel_init=nn.initializers.orthogonal(self.out_scale))(x)
 
 
 class HistoryEncoder(nn.Module):
