@@ -179,8 +179,7 @@ def him_loss(params: dict, batch: HIMBatch, cfg: HIMConfig) -> tuple[Array, dict
     w = batch.valid.astype(jnp.float32)
     count = jnp.maximum(jnp.sum(w), 1.0)
     vel, z_s = encode(params, cfg, batch.history)
-    z_t = _unit(MLP(cfg.target_hidden, cfg.latent_dim).apply(params["target"],
-                                                                 batch.next_frame))
+    z_t = _unit(MLP(cfg.target_hidden, cfg.latent_dim).apply(params["target"], batch.next_frame))
     proto = _unit(params["prototypes"])
     s_s, s_t = z_s @ proto.T, z_t @ proto.T
     q_s = jax.lax.stop_gradient(sinkhorn(s_s, cfg.sinkhorn_eps, cfg.sinkhorn_iters, w))
@@ -224,7 +223,7 @@ def him_update(params: dict, opt_state: optax.OptState, batch: HIMBatch, key: Ar
     mb = n // num_minibatches
     lr = jnp.asarray(ppo_lr if cfg.learning_rate is None else cfg.learning_rate, jnp.float32)
     opt_state = opt_state._replace(hyperparams={**opt_state.hyperparams, "learning_rate": lr})
-    optimizer = make_him_optimizer(cfg, 1.0)
+    optimizer = make_him_optimizer(cfg, 1.0)  # the step size comes from opt_state (set above)
     grad_fn = jax.grad(him_loss, has_aux=True)
 
     def step(carry, minibatch):
