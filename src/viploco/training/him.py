@@ -35,11 +35,11 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from viploco.training.mlp import MLP
+from viploco.training.mlp import MLP, check_layer_sizes
 
 Array = jax.Array
 
-VELOCITY_DIM = 3
+VELOCITY_DIM = 3  # estimated base linear velocity (x, y, z) [m/s]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,11 +66,7 @@ class HIMConfig:
     max_grad_norm: float = 10.0
 
     def __post_init__(self) -> None:
-        for name in ("encoder_hidden", "target_hidden"):
-            sizes = getattr(self, name)
-            if not isinstance(sizes, tuple) or any(int(s) <= 0 for s in sizes):
-                raise ValueError(f"HIMConfig.{name} must be a tuple of positive ints, "
-                                 f"got {sizes!r}")
+        check_layer_sizes(self, "encoder_hidden", "target_hidden")
         if self.latent_dim < 1 or self.prototypes < 2 or self.sinkhorn_iters < 1:
             raise ValueError("HIMConfig: latent_dim must be >= 1, prototypes >= 2 and "
                              "sinkhorn_iters >= 1")

@@ -1,4 +1,5 @@
-"""The ELU MLP of the policy-side networks (actor, critic, encoders, HIM-Loco's estimator)."""
+"""The ELU MLP of the policy-side networks (actor, critic, encoders, HIM-Loco's estimator)
+and the check of its layer sizes in their configs."""
 
 from __future__ import annotations
 
@@ -9,6 +10,16 @@ import flax.linen as nn
 import jax
 
 Array = jax.Array
+
+
+def check_layer_sizes(config: object, *names: str) -> None:
+    """Raise ``ValueError`` unless each named field of ``config`` is a tuple of positive ints
+    (the hidden-layer sizes of an MLP), naming the config and field."""
+    for name in names:
+        sizes = getattr(config, name)
+        if not isinstance(sizes, tuple) or any(int(s) <= 0 for s in sizes):
+            raise ValueError(f"{type(config).__name__}.{name} must be a tuple of positive ints, "
+                             f"got {sizes!r}.")
 
 
 class MLP(nn.Module):

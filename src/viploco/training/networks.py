@@ -41,11 +41,11 @@ import tyro
 from flax import struct
 
 from viploco.training import him
-from viploco.training.mlp import MLP
+from viploco.training.him import VELOCITY_DIM
+from viploco.training.mlp import MLP, check_layer_sizes
 
 Array = jax.Array
 
-VELOCITY_DIM = 3  # estimated base linear velocity (x, y, z) [m/s]
 COMMAND_DIM = 3  # (v_x [m/s], v_y [m/s], yaw rate [rad/s])
 NUM_SCAN_DOTS = 187  # 17 x 11 height samples
 
@@ -92,12 +92,8 @@ class NetworkConfig:
     def __post_init__(self) -> None:
         if self.init_std <= 0.0:
             raise ValueError(f"NetworkConfig.init_std must be > 0, got {self.init_std}.")
-        for name in ("history_hidden", "model_feature_hidden", "actor_hidden", "critic_hidden"):
-            sizes = getattr(self, name)
-            if not isinstance(sizes, tuple) or any(int(s) <= 0 for s in sizes):
-                raise ValueError(
-                    f"NetworkConfig.{name} must be a tuple of positive ints, got {sizes!r}."
-                )
+        check_layer_sizes(self, "history_hidden", "model_feature_hidden", "actor_hidden",
+                          "critic_hidden")
 
     @property
     def history_out(self) -> int:
