@@ -13,6 +13,8 @@ from typing import Any
 
 import jax
 
+from viploco.training.rundir import atomic_write_text
+
 
 def device_name() -> str:
     d = jax.devices()[0]
@@ -65,9 +67,7 @@ def write_json(rows: Sequence[dict[str, Any]], out: Path | None, meta: dict[str,
     if out is None:
         return
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(out.suffix + ".tmp")
-    tmp.write_text(json.dumps({"meta": meta, "rows": list(rows)}, indent=2))
-    tmp.replace(out)
+    atomic_write_text(out, json.dumps({"meta": meta, "rows": list(rows)}, indent=2))
     print(f"wrote {out}")
 
 

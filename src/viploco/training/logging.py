@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 import time
 import warnings
@@ -42,6 +41,8 @@ from typing import IO, Any
 import jax
 import numpy as np
 from tqdm import tqdm
+
+from viploco.training.rundir import atomic_write_text
 
 METRICS_NAME = "metrics.jsonl"
 TB_DIR = "tb"
@@ -199,9 +200,7 @@ class MetricsLogger:
                     kept.append(line)
             except (json.JSONDecodeError, KeyError, TypeError):
                 continue  # a truncated line from the crash
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text("".join(line + "\n" for line in kept))
-        os.replace(tmp, self.path)
+        atomic_write_text(self.path, "".join(line + "\n" for line in kept))
 
     def log(self, step: int, metrics: Mapping[str, Any]) -> dict[str, Any]:
         """Write one record for ``step``; returns the record as written (before NaN ->
