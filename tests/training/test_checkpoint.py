@@ -33,6 +33,8 @@ from viploco.training.checkpoint import (
 from viploco.training.rundir import (
     ResumeMismatchError,
     RunDirError,
+    atomic_open,
+    atomic_write_text,
     config_diff,
     flatten_config,
     prepare_run_dir,
@@ -486,3 +488,22 @@ def test_empty_leaves_round_trip(tmp_path):
         out, _, _ = ck.restore_latest(abstract)
     assert isinstance(out["empty"], jax.Array) and out["empty"].shape == (4, 0)
     assert float(out["b"].sum()) == 4.0
+
+
+def test_atomic_open_replaces_whole_or_keeps_the_old_file(tmp_path):
+    path = tmp_path / "trace.npz"
+    path.write_bytes(b"old")
+    # an error inside the block: the old bytes stay and no temporary file is left behind
+    with pytest.raises(RuntimeError, match="mid-write"):
+        with atomic_open(path) as f:
+            f.write(b"half")
+            raise RuntimeError("mid-write")
+    assert path.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["trace.npz"]
+    # a normal end: the new bytes replace the old ones; text keeps its line endings as given
+    with atomic_open(path) as f:
+        f.write(b"new")
+    assert path.read_bytes() == b"new"
+    atomic_write_text(tmp_path / "a.txt", "x\r\ny\n\u00e9")
+    assert (tmp_path / "a.txt").read_bytes() == "x\r\ny\n\u00e9".encode()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "trace.npz"]

@@ -52,10 +52,8 @@ import enum
 import functools
 import io
 import json
-import os
 import platform
 import sys
-import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -77,7 +75,7 @@ from viploco.evaluation.stats import successes, wilson
 from viploco.terrain.tiles import Terrain, TerrainConfig, generate
 from viploco.terrain.types import NUM_LEVELS, TerrainType
 from viploco.training.distributed import ENV_AXIS, make_mesh
-from viploco.training.rundir import atomic_write_text
+from viploco.training.rundir import atomic_open, atomic_write_text
 
 RESULTS_FORMAT = "viploco-eval-results/1"
 """``format`` tag of results.json."""
@@ -312,14 +310,8 @@ def save_trace(trace: EpisodeTrace, path: Path) -> Path:
     for f in dataclasses.fields(Terrain):
         arrays[f"terrain.{f.name}"] = np.asarray(getattr(trace.terrain, f.name))
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path) as fh:
+        np.savez(fh, **arrays)
     return path
 
 

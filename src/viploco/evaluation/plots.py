@@ -4,8 +4,6 @@
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections import Counter, defaultdict
 from collections.abc import Sequence
 from pathlib import Path
@@ -23,6 +21,7 @@ from viploco.evaluation import stats
 from viploco.evaluation.controller import COM_HEIGHT_INDEX
 from viploco.evaluation.evaluate import EpisodeTrace, load_trace, read_results
 from viploco.terrain.types import TerrainType
+from viploco.training.rundir import atomic_open
 
 NO_PLANNER = ("", "none", "no", "off", "null")
 """``planner`` labels that mean "policy only" (the line is labelled by the method alone)."""
@@ -31,14 +30,9 @@ NO_PLANNER = ("", "none", "no", "off", "null")
 def _save(fig: plt.Figure, out_png: Path) -> Path:
     out = Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.stem}.", suffix=".png")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        with atomic_open(out) as f:
+            fig.savefig(f, dpi=120, bbox_inches="tight", format="png")
     finally:
         plt.close(fig)
     return out

@@ -20,13 +20,14 @@ make the checkpoint meaningless or unloadable. On refusal nothing is written.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import tempfile
-from collections.abc import Collection, Mapping
+from collections.abc import Collection, Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 CONFIG_NAME = "config.json"
 _MISSING = "(absent)"
@@ -122,21 +123,36 @@ def _normalise(config_dict: Mapping[str, Any]) -> dict[str, Any]:
     return json.loads(text)
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file in the same folder + ``os.replace``,
-    so readers see either the old or the new file, never a partial one. UTF-8, and the
-    text's line endings as given (no newline translation)."""
+@contextlib.contextmanager
+def atomic_open(path: Path) -> Iterator[BinaryIO]:
+    """Open ``path`` for writing bytes so that readers see either the old or the new file,
+    never a partial one: the bytes go to a temporary file in the same folder, which is
+    fsynced and moved over ``path`` with ``os.replace`` when the block ends normally. An
+    exception inside the block removes the temporary file and leaves ``path`` untouched.
+
+    Use::
+
+        with atomic_open(out / "trace.npz") as f:
+            np.savez(f, **arrays)
+    """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            yield f
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (:func:`atomic_open`). UTF-8, and the text's
+    line endings as given (no newline translation)."""
+    with atomic_open(path) as f:
+        f.write(text.encode("utf-8"))
 
 
 def load_config(run_dir: Path) -> dict[str, Any]:
