@@ -494,10 +494,9 @@ def test_atomic_open_replaces_whole_or_keeps_the_old_file(tmp_path):
     path = tmp_path / "trace.npz"
     path.write_bytes(b"old")
     # an error inside the block: the old bytes stay and no temporary file is left behind
-    with pytest.raises(RuntimeError, match="mid-write"):
-        with atomic_open(path) as f:
-            f.write(b"half")
-            raise RuntimeError("mid-write")
+    with pytest.raises(RuntimeError, match="mid-write"), atomic_open(path) as f:
+        f.write(b"half")
+        raise RuntimeError("mid-write")
     assert path.read_bytes() == b"old"
     assert [p.name for p in tmp_path.iterdir()] == ["trace.npz"]
     # a normal end: the new bytes replace the old ones; text keeps its line endings as given
