@@ -506,3 +506,17 @@ def test_atomic_open_replaces_whole_or_keeps_the_old_file(tmp_path):
     atomic_write_text(tmp_path / "a.txt", "x\r\ny\n\u00e9")
     assert (tmp_path / "a.txt").read_bytes() == "x\r\ny\n\u00e9".encode()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "trace.npz"]
+
+
+def test_atomic_open_gives_the_usual_file_mode(tmp_path):
+    # a new file: what open() would give (0666 less the umask), not mkstemp's 0600
+    umask = os.umask(0o022)
+    os.umask(umask)
+    atomic_write_text(tmp_path / "new.json", "{}")
+    assert (tmp_path / "new.json").stat().st_mode & 0o777 == 0o666 & ~umask
+    # a replaced file keeps its mode
+    old = tmp_path / "old.json"
+    old.write_text("{}")
+    old.chmod(0o640)
+    atomic_write_text(old, "[]")
+    assert old.stat().st_mode & 0o777 == 0o640 and old.read_text() == "[]"

@@ -24,6 +24,7 @@ import contextlib
 import json
 import math
 import os
+import stat
 import tempfile
 from collections.abc import Collection, Iterator, Mapping
 from pathlib import Path
@@ -123,12 +124,26 @@ def _normalise(config_dict: Mapping[str, Any]) -> dict[str, Any]:
     return json.loads(text)
 
 
+def _new_file_mode() -> int:
+    """The mode ``open(path, "w")`` gives a new file: 0o666 less the process umask."""
+    try:  # Linux: read the umask without changing it (os.umask would, for every thread)
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return 0o666 & ~int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 @contextlib.contextmanager
 def atomic_open(path: Path) -> Iterator[BinaryIO]:
     """Open ``path`` for writing bytes so that readers see either the old or the new file,
     never a partial one: the bytes go to a temporary file in the same folder, which is
     fsynced and moved over ``path`` with ``os.replace`` when the block ends normally. An
     exception inside the block removes the temporary file and leaves ``path`` untouched.
+    The file gets the mode of the one it replaces, or a new file's usual mode.
 
     Use::
 
@@ -136,8 +151,12 @@ def atomic_open(path: Path) -> Iterator[BinaryIO]:
             np.savez(f, **arrays)
     """
     path = Path(path)
+    # mkstemp creates the file 0600; give it the mode the replaced file had, or else the
+    # one a plain open() would (0666 less the umask), so results stay readable as usual
+    mode = stat.S_IMODE(path.stat().st_mode) if path.exists() else _new_file_mode()
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, mode)
         with os.fdopen(fd, "wb") as f:
             yield f
             f.flush()
