@@ -1,0 +1,122 @@
+"""Where policies fail on the gap tile: fall rates from `viploco-eval` results and the end of
+each recorded episode (one trace per cell), per arm, seeds pooled.
+
+    python experiments/gap_falls.py NAME=EVAL_DIR[,EVAL_DIR...] NAME=... [--baseline NAME]
+        [--out FILE.json]
+
+Each EVAL_DIR is a `viploco-eval --terrain gap` output folder (results.json, traces/).
+
+1. Fall rate at level 0 (no gap: a fall there is off the corridor's sides or on the ground)
+   and over levels 1-9, all episodes of the cells, with the Newcombe 95 % interval of each
+   arm's difference to the baseline (episodes pooled over seeds).
+2. How env 0's episode of each cell ended, from its trace (the base position at the end):
+   success; timeout; a fall beside the corridor (|y| beyond the floor's half-width); a fall
+   at a gap (base from 0.3 m before a gap's near edge to 0.5 m past its far edge: Go1's
+   body is about 0.6 m long, so the hind feet may still be over the gap); any other fall.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from viploco.evaluation.stats import newcombe_difference, successes
+
+GROUPS = {"level 0": frozenset({0}), "levels 1-9": frozenset(range(1, 10))}
+BEFORE_GAP_M = 0.3
+PAST_GAP_M = 0.5
+
+
+def fall_tally(dirs: list[Path], levels: frozenset[int]) -> tuple[int, int]:
+    """(falls, episodes) over the gap cells of ``levels`` in every folder of ``dirs``."""
+    falls = episodes = 0
+    for d in dirs:
+        rows = json.loads((d / "results.json").read_text())["rows"]
+        for r in rows:
+            if r["terrain"] == "gap" and r["level"] in levels:
+                falls += successes(r["fall_rate"], r["episodes"])
+                episodes += r["episodes"]
+    return falls, episodes
+
+
+def ending(trace: Path) -> dict:
+    """The episode recorded in ``trace``: level, final base x and y [m], the floor's
+    half-width [m], the gaps' x intervals [m] and the category (see the module docstring)."""
+    z = np.load(trace)
+    x, y = z["qpos"][-1, :2]
+    c, h, act = z["terrain.box_center"], z["terrain.box_half"], z["terrain.box_active"]
+    # the floor segments: active boxes with their top at z = 0 and longer than 1 m
+    floor = act & (np.abs(c[:, 2] + h[:, 2]) <= 1e-6) & (h[:, 0] > 0.5)
+    if not floor.any():
+        raise ValueError(f"{trace}: no floor segment found; is this a gap-tile trace?")
+    half_width = float(h[floor][0, 1])
+    starts, ends = np.sort(c[floor, 0] - h[floor, 0]), np.sort(c[floor, 0] + h[floor, 0])
+    gaps = list(zip(ends[:-1], starts[1:], strict=True))
+    if bool(z["success"]):
+        kind = "success"
+    elif not bool(z["terminated"]):
+        kind = "timeout"
+    elif abs(y) > half_width:
+        kind = "fall beside the corridor"
+    elif any(g0 - BEFORE_GAP_M <= x <= g1 + PAST_GAP_M for g0, g1 in gaps):
+        kind = "fall at a gap"
+    else:
+        kind = "other fall"
+    return {"level": int(z["terrain.level"]), "x": float(x), "y": float(y),
+            "half_width": half_width, "gaps": [[float(g0), float(g1)] for g0, g1 in gaps],
+            "kind": kind}
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("arms", nargs="+", help="NAME=EVAL_DIR[,EVAL_DIR...]")
+    p.add_argument("--baseline", help="arm the others are compared with (default: the last)")
+    p.add_argument("--out", type=Path, help="write the numbers as JSON")
+    a = p.parse_args(argv)
+    arms: dict[str, list[Path]] = {}
+    for spec in a.arms:
+        name, sep, paths = spec.partition("=")
+        if not sep or not paths:
+            p.error(f"arm {spec!r}: expected NAME=EVAL_DIR[,EVAL_DIR...]")
+        arms[name] = [Path(s) for s in paths.split(",")]
+        for d in arms[name]:
+            if not (d / "results.json").is_file():
+                p.error(f"{d}: no results.json (a viploco-eval --terrain gap folder?)")
+    base = a.baseline or list(arms)[-1]
+    if base not in arms:
+        p.error(f"--baseline {base!r} is not one of the arms {list(arms)}")
+
+    out: dict[str, dict] = {"fall_rate": {}, "endings": {}, "episodes": {}}
+    for group, levels in GROUPS.items():
+        kb, nb = fall_tally(arms[base], levels)
+        for name, dirs in arms.items():
+            k, n = fall_tally(dirs, levels)
+            row = {"falls": k, "episodes": n, "fall_rate": k / n if n else float("nan")}
+            line = f"{group:>10}  {name:>8}: fall rate {k}/{n} = {row['fall_rate']:.3f}"
+            if name != base and n and nb:
+                d = newcombe_difference(k, n, kb, nb)
+                row.update(difference=d.estimate, ci95=[d.low, d.high])
+                line += f", vs {base} {d.estimate:+.3f} (95 % CI {d.low:+.3f} to {d.high:+.3f})"
+            out["fall_rate"].setdefault(group, {})[name] = row
+            print(line)
+    for name, dirs in arms.items():
+        counts: dict[str, dict[str, int]] = {}
+        for d in dirs:
+            for trace in sorted((d / "traces").glob("trace_gap_L*.npz")):
+                e = ending(trace)
+                out["episodes"].setdefault(name, []).append({"eval_dir": str(d), **e})
+                group = next(g for g, lv in GROUPS.items() if e["level"] in lv)
+                counts.setdefault(group, {}).setdefault(e["kind"], 0)
+                counts[group][e["kind"]] += 1
+        out["endings"][name] = counts
+        print(f"endings of env 0's episodes, {name}: {json.dumps(counts)}")
+    if a.out:
+        a.out.write_text(json.dumps(out, indent=1) + "\n")
+        print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()
