@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from viploco.evaluation import load_trace, read_results
 from viploco.evaluation.stats import newcombe_difference, successes
 
 GROUPS = {"level 0": frozenset({0}), "levels 1-9": frozenset(range(1, 10))}
@@ -30,24 +31,22 @@ BEFORE_GAP_M = 0.3
 PAST_GAP_M = 0.5
 
 
-def fall_tally(dirs: list[Path], levels: frozenset[int]) -> tuple[int, int]:
-    """(falls, episodes) over the gap cells of ``levels`` in every folder of ``dirs``."""
+def fall_tally(rows: list[dict], levels: frozenset[int]) -> tuple[int, int]:
+    """(falls, episodes) over the gap cells of ``levels`` among results ``rows``."""
     falls = episodes = 0
-    for d in dirs:
-        rows = json.loads((d / "results.json").read_text())["rows"]
-        for r in rows:
-            if r["terrain"] == "gap" and r["level"] in levels:
-                falls += successes(r["fall_rate"], r["episodes"])
-                episodes += r["episodes"]
+    for r in rows:
+        if r["terrain"] == "gap" and r["level"] in levels:
+            falls += successes(r["fall_rate"], r["episodes"])
+            episodes += r["episodes"]
     return falls, episodes
 
 
 def ending(trace: Path) -> dict:
     """The episode recorded in ``trace``: level, final base x and y [m], the floor's
     half-width [m], the gaps' x intervals [m] and the category (see the module docstring)."""
-    z = np.load(trace)
-    x, y = z["qpos"][-1, :2]
-    c, h, act = z["terrain.box_center"], z["terrain.box_half"], z["terrain.box_active"]
+    t = load_trace(trace)
+    x, y = t.qpos[-1, :2]
+    c, h, act = t.terrain.box_center, t.terrain.box_half, t.terrain.box_active
     # the floor segments: active boxes with their top at z = 0 and longer than 1 m
     floor = act & (np.abs(c[:, 2] + h[:, 2]) <= 1e-6) & (h[:, 0] > 0.5)
     if not floor.any():
@@ -55,9 +54,9 @@ def ending(trace: Path) -> dict:
     half_width = float(h[floor][0, 1])
     starts, ends = np.sort(c[floor, 0] - h[floor, 0]), np.sort(c[floor, 0] + h[floor, 0])
     gaps = list(zip(ends[:-1], starts[1:], strict=True))
-    if bool(z["success"]):
+    if t.success:
         kind = "success"
-    elif not bool(z["terminated"]):
+    elif not t.terminated:
         kind = "timeout"
     elif abs(y) > half_width:
         kind = "fall beside the corridor"
@@ -65,7 +64,7 @@ def ending(trace: Path) -> dict:
         kind = "fall at a gap"
     else:
         kind = "other fall"
-    return {"level": int(z["terrain.level"]), "x": float(x), "y": float(y),
+    return {"level": int(t.terrain.level), "x": float(x), "y": float(y),
             "half_width": half_width, "gaps": [[float(g0), float(g1)] for g0, g1 in gaps],
             "kind": kind}
 
@@ -89,11 +88,13 @@ def main(argv: list[str] | None = None) -> None:
     if base not in arms:
         p.error(f"--baseline {base!r} is not one of the arms {list(arms)}")
 
+    rows = {name: [r for d in dirs for r in read_results(d / "results.json")]
+            for name, dirs in arms.items()}
     out: dict[str, dict] = {"fall_rate": {}, "endings": {}, "episodes": {}}
     for group, levels in GROUPS.items():
-        kb, nb = fall_tally(arms[base], levels)
-        for name, dirs in arms.items():
-            k, n = fall_tally(dirs, levels)
+        kb, nb = fall_tally(rows[base], levels)
+        for name in arms:
+            k, n = fall_tally(rows[name], levels)
             row = {"falls": k, "episodes": n, "fall_rate": k / n if n else float("nan")}
             line = f"{group:>10}  {name:>8}: fall rate {k}/{n} = {row['fall_rate']:.3f}"
             if name != base and n and nb:

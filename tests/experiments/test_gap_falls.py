@@ -8,7 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from viploco.evaluation import stats
+from viploco.evaluation import EpisodeTrace, save_trace, stats
+from viploco.evaluation.evaluate import RESULTS_FORMAT
+from viploco.terrain.tiles import Terrain
 
 SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "gap_falls.py"
 _spec = importlib.util.spec_from_file_location("gap_falls", SCRIPT)
@@ -25,13 +27,18 @@ def _trace(path: Path, level: int, x: float, y: float, *, success: bool = False,
     spans = [(-2.0, 2.0), (2.0 + gap, 5.0), (5.0 + gap, 8.0)] if gap > 0 else [(-2.0, 8.0)]
     centers = [[(a + b) / 2, 0.0, -2.5] for a, b in spans] + [[0.0, 0.0, -100.0]]
     halves = [[(b - a) / 2, HALF_WIDTH, 2.5] for a, b in spans] + [[0.01, 0.01, 0.01]]
+    nb = len(centers)
+    terrain = Terrain(
+        box_center=np.asarray(centers, np.float32), box_half=np.asarray(halves, np.float32),
+        box_rot=np.tile(np.eye(3, dtype=np.float32), (nb, 1, 1)),
+        box_quat=np.tile(np.asarray([1, 0, 0, 0], np.float32), (nb, 1)),
+        box_active=np.asarray([True] * len(spans) + [False]), box_edge=np.zeros(nb, bool),
+        ground_z=np.float32(-5.0), terrain_type=np.int32(0), level=np.int32(level),
+        spawn=np.zeros(3, np.float32), goal_x=np.float32(5.0 + gap))
     qpos = np.zeros((2, 19), np.float32)
     qpos[-1, :3] = (x, y, 0.1)
-    np.savez(path, qpos=qpos, success=np.asarray(success), terminated=np.asarray(terminated),
-             **{"terrain.box_center": np.asarray(centers, np.float32),
-                "terrain.box_half": np.asarray(halves, np.float32),
-                "terrain.box_active": np.asarray([True] * len(spans) + [False]),
-                "terrain.level": np.asarray(level)})
+    save_trace(EpisodeTrace(qpos=qpos, predicted_com=None, terrain=terrain, dt=0.02,
+                            prediction_stride=5, success=success, terminated=terminated), path)
 
 
 def _eval_dir(folder: Path, fall_rates: dict[int, float], episodes: int = 20) -> Path:
@@ -39,7 +46,7 @@ def _eval_dir(folder: Path, fall_rates: dict[int, float], episodes: int = 20) ->
     rows = [{"terrain": "gap", "level": lv, "episodes": episodes, "fall_rate": f}
             for lv, f in fall_rates.items()]
     rows.append({"terrain": "slope", "level": 0, "episodes": episodes, "fall_rate": 1.0})
-    (folder / "results.json").write_text(json.dumps({"rows": rows}))
+    (folder / "results.json").write_text(json.dumps({"format": RESULTS_FORMAT, "rows": rows}))
     return folder
 
 
