@@ -29,6 +29,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from viploco.cli.compare import UsageError, split_arm
 from viploco.evaluation import stats
 from viploco.training.logging import read_jsonl
 
@@ -62,12 +63,13 @@ def main() -> None:
     arms: dict[str, list[dict[int, dict]]] = {}
     folders: dict[str, list[str]] = {}
     for spec in a.runs:
-        name, sep, paths = spec.partition("=")
-        if not sep or not paths:
-            ap.error(f"run {spec!r}: write NAME=RUN_DIR[,RUN_DIR...]")
+        try:
+            name, paths = split_arm(spec, need_label=True)
+        except UsageError as e:
+            ap.error(str(e))
         if name in arms:
             ap.error(f"two arms are named {name!r}")
-        folders[name] = [f for f in paths.split(",") if f]
+        folders[name] = paths
         arms[name] = [{int(r["step"]): r for r in read_jsonl(Path(f) / "metrics.jsonl")}
                       for f in folders[name]]
     if a.baseline and a.baseline not in arms:

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from viploco.cli.compare import UsageError, split_arm
 from viploco.evaluation import load_trace, read_results
 from viploco.evaluation.stats import newcombe_difference, successes
 
@@ -77,10 +78,13 @@ def main(argv: list[str] | None = None) -> None:
     a = p.parse_args(argv)
     arms: dict[str, list[Path]] = {}
     for spec in a.arms:
-        name, sep, paths = spec.partition("=")
-        if not sep or not paths:
-            p.error(f"arm {spec!r}: expected NAME=EVAL_DIR[,EVAL_DIR...]")
-        arms[name] = [Path(s) for s in paths.split(",")]
+        try:
+            name, paths = split_arm(spec, need_label=True)
+        except UsageError as e:
+            p.error(str(e))
+        if name in arms:
+            p.error(f"two arms are named {name!r}")
+        arms[name] = [Path(s) for s in paths]
         for d in arms[name]:
             if not (d / "results.json").is_file():
                 p.error(f"{d}: no results.json (a viploco-eval --terrain gap folder?)")

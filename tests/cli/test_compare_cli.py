@@ -82,3 +82,12 @@ def test_plot_bands_are_episode_intervals_or_the_spread_over_files():
     assert b == (pytest.approx(0.6), pytest.approx(0.5), pytest.approx(0.7))
     r = bands(one, "mean_return")[("vip-loco (variational)", "gap")][1]
     assert r[0] == 11.0 and r[1] < 11.0 < r[2]
+
+
+def test_split_arm_reads_labels_and_paths_and_names_bad_specs():
+    assert cli.split_arm("a/b") == (None, ["a/b"])
+    assert cli.split_arm(" plan = x, y ,") == ("plan", ["x", "y"])
+    for text, message, need in (("=x", "empty label", False), ("plan=", "no path", False),
+                                ("x,y", "write LABEL=PATH", True)):
+        with pytest.raises(cli.UsageError, match=message):
+            cli.split_arm(text, need_label=need)

@@ -106,3 +106,9 @@ def test_bad_arguments_are_named(tmp_path, capsys):
     with pytest.raises(SystemExit):
         gap_falls.main([f"A={d}", "--baseline", "Z"])
     assert "--baseline 'Z' is not one of the arms" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        gap_falls.main([str(d)])
+    assert "write LABEL=PATH" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        gap_falls.main([f"A={d}", f"A={d}"])
+    assert "two arms are named 'A'" in capsys.readouterr().err

@@ -77,18 +77,29 @@ class ArmSpec:
     paths: tuple[Path, ...]
 
 
-def parse_arm(text: str) -> ArmSpec:
-    """``PATH`` or ``LABEL=PATH[,PATH...]`` -> ArmSpec (files checked to exist)."""
+def split_arm(text: str, *, need_label: bool = False) -> tuple[str | None, list[str]]:
+    """``PATH[,PATH...]`` or ``LABEL=PATH[,PATH...]`` -> (label or None, paths as written).
+
+    Raises UsageError for an empty label, no path, or (``need_label``) a missing label.
+    Shared by ``viploco-compare`` and the scripts under ``experiments/`` that take arms."""
     label, sep, rest = text.partition("=")
     if not sep:
         label, rest = "", text
     label = label.strip()
     if sep and not label:
         raise UsageError(f"arm {text!r}: empty label before '='")
-    parts = [s for s in rest.split(",") if s.strip()]
+    if need_label and not label:
+        raise UsageError(f"arm {text!r}: write LABEL=PATH[,PATH...]")
+    parts = [s.strip() for s in rest.split(",") if s.strip()]
     if not parts:
-        raise UsageError(f"arm {text!r}: no results path")
-    return ArmSpec(label or None, tuple(_results_path(s.strip()) for s in parts))
+        raise UsageError(f"arm {text!r}: no path after the label")
+    return label or None, parts
+
+
+def parse_arm(text: str) -> ArmSpec:
+    """``PATH`` or ``LABEL=PATH[,PATH...]`` -> ArmSpec (files checked to exist)."""
+    label, parts = split_arm(text)
+    return ArmSpec(label, tuple(_results_path(s) for s in parts))
 
 
 def arm_labels(specs: list[ArmSpec], rows: list[list[dict[str, Any]]]) -> list[str]:
