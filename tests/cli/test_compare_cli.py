@@ -91,3 +91,23 @@ def test_split_arm_reads_labels_and_paths_and_names_bad_specs():
                                 ("x,y", "write LABEL=PATH", True)):
         with pytest.raises(cli.UsageError, match=message):
             cli.split_arm(text, need_label=need)
+
+
+def test_arms_evaluated_under_different_settings_are_flagged(tmp_path, capsys):
+    """Pushes on in one arm (no ``pushes`` key: written before --no-pushes existed) and off
+    in the other: compared all the same, with a note printed and recorded."""
+    meta = {"episode_s": 20.0, "eval_config": {"command_vx": 0.6},
+            "physics": {"collide_penalty_bodies": True, "collide_termination_bodies": True}}
+    write_results(_rows("none", 0.2, 10.0), tmp_path / "a", meta)
+    write_results(_rows("none", 0.3, 10.0), tmp_path / "b", {**meta, "pushes": False})
+    write_results(_rows("none", 0.3, 10.0), tmp_path / "c", {**meta, "pushes": True})
+    out = tmp_path / "cmp"
+    cli.main([f"A={tmp_path / 'a'}", f"B={tmp_path / 'b'}", "--out", str(out), "--no-plot"])
+    assert "note: the arms were evaluated under different settings, pushes: A true; B false" \
+        in capsys.readouterr().out
+    doc = json.loads((out / "comparison.json").read_text())
+    assert doc["setting_differences"] == ["pushes: A true; B false"]
+    assert (out / "comparison.md").read_text().startswith("Note: the arms were evaluated")
+    cli.main([f"A={tmp_path / 'a'}", f"C={tmp_path / 'c'}", "--out", str(out), "--no-plot"])
+    assert "different settings" not in capsys.readouterr().out
+    assert json.loads((out / "comparison.json").read_text())["setting_differences"] == []

@@ -144,3 +144,22 @@ def test_curriculum_distance_is_measured_from_the_tile_centre():
     assert bool(done)  # the time limit ends the episode
     assert float(walked) == pytest.approx(4.5, abs=0.05)  # from the centre
     assert float(distance) == pytest.approx(3.0, abs=0.05)  # from the spawn
+
+
+def test_pushes_set_the_base_xy_velocity_and_can_be_switched_off():
+    """With a push due every step (interval = one policy step) and push velocity 0, a push
+    sets the base xy velocity to exactly 0 after the step; ``pushes=False`` leaves the
+    physics' velocity, with the rest of the randomisation unchanged."""
+    spec = load_spec("go1")
+
+    def vxy_after(pushes: bool) -> np.ndarray:
+        r = RandomizationConfig(pushes=pushes, push_interval_s=0.02, push_velocity=0.0)
+        env = LocomotionEnv(EnvConfig(randomization=r), spec)
+        assert env.push_steps == 1
+        s = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 4))
+        s1 = jax.vmap(env.step, in_axes=(0, 0, None))(s, jnp.zeros((4, env.action_size)), False)
+        return np.asarray(s1.data.qvel[:, 0:2])
+
+    np.testing.assert_array_equal(vxy_after(True), 0.0)
+    free = vxy_after(False)
+    assert np.isfinite(free).all() and np.abs(free).max() > 1e-3   # reset gives U(±0.5) m/s

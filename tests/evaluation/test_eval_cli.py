@@ -13,7 +13,7 @@ def test_eval_smoke_with_planner(smoke_run, tmp_path):
     # 4 s episodes (the preset's 15 s is pinned below): this checks the plumbing, and the
     # smoke-trained policy cannot reach a goal anyway
     main(["--robot", "go1", "--checkpoint", str(smoke_run / "policy"), "--planner", "mppi",
-          "--preset", "smoke", "--episode-s", "4", "--out", str(out)])
+          "--preset", "smoke", "--episode-s", "4", "--no-pushes", "--out", str(out)])
     data = json.loads((out / "results.json").read_text())
     rows = data["rows"]
     assert len(rows) == 1
@@ -33,6 +33,9 @@ def test_eval_smoke_with_planner(smoke_run, tmp_path):
     # Evaluation physics: every body collides in the solver (--full-contacts default).
     physics = data["metadata"]["physics"]
     assert physics["collide_penalty_bodies"] and physics["collide_termination_bodies"]
+    # --no-pushes: pushes off, the rest of the domain randomisation kept
+    rand = data["metadata"]["eval_config"]["env"]["randomization"]
+    assert data["metadata"]["pushes"] is False and rand["pushes"] is False and rand["enabled"]
     # Provenance: time, devices, versions, the CLI arguments.
     meta = data["metadata"]
     assert meta["command"] == "viploco-eval" and meta["args"]["planner"] == "mppi"

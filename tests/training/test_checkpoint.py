@@ -136,6 +136,34 @@ def test_resume_of_a_run_saved_by_an_older_version_says_so(tmp_path):
     assert _snapshot(out) == before
 
 
+def test_resume_accepts_an_added_key_at_its_old_behaviour(tmp_path):
+    """A key added since the run was saved (``added_keys``: its value that behaves as the
+    code did before) resumes at that value and is refused at any other."""
+    out = tmp_path / "run"
+    prepare_run_dir(out, CONFIG, resume=False)
+    added = {"env.pushes": True}
+    with pytest.raises(ResumeMismatchError, match=r"env.pushes: \(absent\) -> false"):
+        prepare_run_dir(out, _with(CONFIG, "env.pushes", False), resume=True, added_keys=added)
+    new = _with(CONFIG, "env.pushes", True)
+    with pytest.raises(ResumeMismatchError):  # not listed: refused as before
+        prepare_run_dir(out, new, resume=True)
+    assert prepare_run_dir(out, new, resume=True, added_keys=added) == out.resolve()
+    assert json.loads((out / "config.json").read_text()) == new
+    assert json.loads((out / "config.resume-1.json").read_text()) == CONFIG
+
+
+def test_train_cli_lists_added_keys_that_exist_with_their_defaults():
+    """Every ``ADDED_KEYS`` entry names a real config field, and its value is that field's
+    default (a fresh run then writes it, an old run resumes without it)."""
+    from viploco.cli.train import ADDED_KEYS
+    from viploco.training.config import ExperimentConfig, config_to_dict
+    from viploco.training.rundir import flatten_config
+
+    flat = flatten_config(config_to_dict(ExperimentConfig()))
+    for key, value in ADDED_KEYS.items():
+        assert flat[key] == value, key
+
+
 def test_resume_allows_listed_keys(tmp_path):
     out = tmp_path / "run"
     prepare_run_dir(out, CONFIG, resume=False)

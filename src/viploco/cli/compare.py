@@ -22,7 +22,10 @@ independent, so it does not show the spread between seeds (the plot's bands over
 Writes ``DIR/comparison.json`` (per-cell and per-terrain rows, with the inputs and the
 confidence level), ``DIR/comparison.csv``, ``DIR/comparison.md`` (tables) and
 ``DIR/success_return.png`` (Fig. 4 style, every arm overlaid, 95 % bands), and prints the
-per-terrain verdicts.
+per-terrain verdicts. Arms evaluated under different settings that change what a success
+means (episode length, command, pushes, solver contacts: ``EVAL_SETTINGS`` of
+``viploco.evaluation.compare``) are compared all the same, with a note printed, at the top
+of comparison.md and under ``setting_differences`` in comparison.json.
 """
 
 from __future__ import annotations
@@ -119,7 +122,7 @@ def arm_labels(specs: list[ArmSpec], rows: list[list[dict[str, Any]]]) -> list[s
 def run(args: CompareArgs) -> tuple[Path, list[str]]:
     """Compare, write the outputs; returns (output folder, per-terrain summary lines)."""
     from viploco.evaluation import compare, stats
-    from viploco.evaluation.evaluate import csv_text, read_results
+    from viploco.evaluation.evaluate import csv_text, read_metadata, read_results
     from viploco.training.rundir import atomic_write_text
 
     if len(args.arms) < 2:
@@ -136,6 +139,10 @@ def run(args: CompareArgs) -> tuple[Path, list[str]]:
     labels = arm_labels(specs, rows)
     if args.baseline and args.baseline not in labels:
         raise UsageError(f"--baseline {args.baseline!r} is none of the arms: {labels}")
+    differ = compare.setting_differences(labels, [
+        [read_metadata(p) if p.suffix == ".json" else {} for p in s.paths] for s in specs])
+    for line in differ:
+        print(f"note: the arms were evaluated under different settings, {line}", flush=True)
     base_i = labels.index(args.baseline) if args.baseline else 0
     try:
         arms = [compare.make_arm(lb, r) for lb, r in zip(labels, rows)]
@@ -155,13 +162,16 @@ def run(args: CompareArgs) -> tuple[Path, list[str]]:
     doc = {"format": "viploco-compare/1", "confidence": args.confidence,
            "baseline": labels[base_i],
            "arms": {lb: [str(p) for p in s.paths] for lb, s in zip(labels, specs)},
-           "rows": flat}
+           "setting_differences": differ, "rows": flat}
     atomic_write_text(out / "comparison.json",
                       json.dumps(doc, indent=2, allow_nan=True) + "\n")
     atomic_write_text(out / "comparison.csv", csv_text(flat))
     pct = f"{100 * args.confidence:g} %"
     md = (compare.markdown(terrain_rows, f"## Per terrain (levels pooled; {pct} intervals)")
           + "\n" + compare.markdown(cell_rows, f"## Per cell ({pct} intervals)"))
+    if differ:
+        md = ("Note: the arms were evaluated under different settings:\n\n"
+              + "".join(f"- {line}\n" for line in differ) + "\n" + md)
     atomic_write_text(out / "comparison.md", md)
     if args.plot:
         from viploco.evaluation.plots import plot_success_return

@@ -91,6 +91,10 @@ class EvalArgs:
     """Evaluate with every collision body (legs, trunk) colliding in the solver, whatever the
     policy was trained with (training may detect those contacts geometrically for speed:
     PhysicsConfig.collide_*_bodies); --no-full-contacts keeps the training physics."""
+    pushes: bool = True
+    """Keep the training's random pushes (base xy velocity set to U(±1) m/s, on average every
+    15 s; the rest of the domain randomisation always stays); --no-pushes: none, to see
+    what the disturbances cost."""
     seed: int = 0
     out: Path = Path("eval")
 
@@ -198,6 +202,9 @@ def run(args: EvalArgs) -> Path:
     ckpt = args.checkpoint if args.checkpoint is not None else default_checkpoint(args.robot)
     bundle, trainer = load_policy(ckpt, robot=args.robot)
     env_cfg = dataclasses.replace(bundle.cfg.env, episode_length_s=episode_s)
+    if not args.pushes:
+        env_cfg = dataclasses.replace(env_cfg, randomization=dataclasses.replace(
+            env_cfg.randomization, pushes=False))
     if args.full_contacts:
         env_cfg = dataclasses.replace(env_cfg, physics=dataclasses.replace(
             env_cfg.physics, collide_penalty_bodies=True, collide_termination_bodies=True))
@@ -253,7 +260,7 @@ def run(args: EvalArgs) -> Path:
                           else None),
         mppi=dataclasses.asdict(mppi), episode_s=episode_s, batch_cells=args.batch_cells,
         plan_application=args.plan_application.value,
-        physics=dataclasses.asdict(env_cfg.physics))
+        physics=dataclasses.asdict(env_cfg.physics), pushes=args.pushes)
     write_results(rows, out, meta)
     plot_success_return([out / "results.json"], out / "success_return.png",
                         title=f"{args.robot}: {method}, planner {label}")

@@ -52,6 +52,10 @@ class TrainArgs:
 
 
 ALLOWED_TO_DIFFER = ("train.iterations", "train.checkpoint_every", "train.log_every")
+ADDED_KEYS = {"env.randomization.pushes": True}
+"""Config keys added after runs were saved without them, with the value that behaves as the
+code did before (a run saved without the key resumes when it has that value). Add a key
+here only when that value reproduces the old behaviour exactly."""
 
 
 def _saved_defaults(run_dir: Path) -> tuple[ExperimentConfig, str] | None:
@@ -114,7 +118,8 @@ def run(args: TrainArgs) -> Path:
     config = {"experiment": config_to_dict(cfg), "preset": args.preset}
     run_dir = prepare_run_dir(run_dir, config, resume=args.resume is not None,
                               allowed_to_differ=tuple(f"experiment.{k}" for k in ALLOWED_TO_DIFFER)
-                              + ("preset",))
+                              + ("preset",),
+                              added_keys={f"experiment.{k}": v for k, v in ADDED_KEYS.items()})
     ts = trainer.init(jax.random.PRNGKey(cfg.train.seed))
     ckpt = Checkpointer(run_dir, max_to_keep=cfg.train.keep_checkpoints)
     start = 0

@@ -57,6 +57,9 @@ class RandomizationConfig:
     kd_scale: tuple[float, float] = (0.8, 1.2)
     motor_strength: tuple[float, float] = (0.8, 1.2)
     """Torque scale, redrawn every physics substep per joint."""
+    pushes: bool = True
+    """Random pushes on (with ``enabled``); False: none, the rest of the randomisation kept
+    (``viploco-eval --no-pushes``)."""
     push_interval_s: float = 15.0
     """Mean time between pushes, which set the base xy velocity to U(±push_velocity) [s].
     A push comes at each policy step with probability dt / this (memoryless): episodes

@@ -303,7 +303,8 @@ class LocomotionEnv:
                  for k, v in terms.items()}
 
         # --- pushes (applied to the next step's initial velocity)
-        push = r.enabled & (u_push_at < 1.0 / self.push_steps)  # mean interval push_interval_s
+        # a push at each step with probability 1 / push_steps: mean interval push_interval_s
+        push = r.enabled & r.pushes & (u_push_at < 1.0 / self.push_steps)
         vxy = between(u_push, -r.push_velocity, r.push_velocity)
         data = data.replace(qvel=data.qvel.at[0:2].set(jnp.where(push, vxy, data.qvel[0:2])))
 

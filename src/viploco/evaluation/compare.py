@@ -231,3 +231,40 @@ def summary_lines(terrain_rows: Sequence[Comparison]) -> list[str]:
             f"{_pct(c.success_diff.high)}; {c.episodes_arm} vs {c.episodes_baseline} episodes)"
             f"; return {c.return_verdict} ({_num(c.return_diff.estimate)})")
     return out
+
+
+def _full_contacts(meta: dict[str, Any]) -> Any:
+    physics = meta.get("physics") or {}
+    if "collide_penalty_bodies" not in physics:
+        return None
+    return bool(physics["collide_penalty_bodies"] and physics.get("collide_termination_bodies"))
+
+
+EVAL_SETTINGS: tuple[tuple[str, Any], ...] = (
+    ("episode_s", lambda m: m.get("episode_s")),
+    ("command_vx", lambda m: (m.get("eval_config") or {}).get("command_vx")),
+    ("pushes", lambda m: m.get("pushes", True)),  # absent: written before --no-pushes
+    ("full_contacts", _full_contacts),
+)
+"""Evaluation settings that change what a success rate means, read from a results.json's
+metadata; arms compared under different values are flagged by :func:`setting_differences`.
+(Planner settings are not listed: arms differ in them on purpose.)"""
+
+
+def setting_differences(labels: Sequence[str],
+                        metadata: Sequence[Sequence[dict[str, Any]]]) -> list[str]:
+    """One line per setting of :data:`EVAL_SETTINGS` whose value is not the same in every
+    results file of every arm (``metadata[i]``: the metadata of arm ``i``'s files; a file
+    without metadata, e.g. a results.csv, is skipped), e.g.
+    ``"pushes: A true; B false"``. Empty: the arms were evaluated alike."""
+    import json
+
+    out = []
+    for name, get in EVAL_SETTINGS:
+        values = {lb: sorted({json.dumps(get(m)) for m in metas if m}, key=str)
+                  for lb, metas in zip(labels, metadata)}
+        seen = {v for vs in values.values() for v in vs if v != "null"}
+        if len(seen) > 1:
+            out.append(f"{name}: " + "; ".join(f"{lb} {', '.join(vs)}"
+                                               for lb, vs in values.items() if vs))
+    return out

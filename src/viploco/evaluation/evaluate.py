@@ -113,7 +113,13 @@ class EvalConfig:
     """Cell keys are fold_in(PRNGKey(seed), type, level): a cell's tiles, first states and
     env noise (motor strength, pushes) do not depend on which other cells run. A controller
     that draws random numbers (MPPI, the internal model's latent samples) draws them for the
-    whole rollout, so in batched mode its samples for a cell do depend on the batch."""
+    whole rollout, so in batched mode its samples for a cell do depend on the batch. Even
+    with a deterministic controller, a cell run in another batch (other cells or episode
+    counts, ``batch_cells``, device count) rounds differently from its first step, and the
+    contact dynamics amplify that over an episode (1e-9 m after one step, centimetres after
+    100-200 steps on the gap tile): its episodes are new samples of the same distribution,
+    the same only to rounding over the first second or so. The same command on the same
+    machine repeats exactly."""
     max_steps: int | None = None
     """Policy steps per cell; None = the env's episode length (every first episode ends)."""
     env: EnvConfig = EnvConfig()

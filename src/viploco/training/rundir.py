@@ -92,16 +92,22 @@ def _same(a: Any, b: Any) -> bool:
 
 
 def config_diff(old: Mapping[str, Any], new: Mapping[str, Any],
-                allowed: Collection[str] = ()) -> list[str]:
+                allowed: Collection[str] = (),
+                added: Mapping[str, Any] | None = None) -> list[str]:
     """Keys (dotted paths, sorted) whose values differ between ``old`` and ``new``, formatted
     ``"key: old -> new"``, ignoring keys in (or below) ``allowed``. A key present on one
-    side only shows ``(absent)`` on the other. Empty list = compatible."""
+    side only shows ``(absent)`` on the other. ``added`` maps keys introduced after a run
+    may have been saved to the value that behaves as the code did before them: a key absent
+    from ``old`` whose new value is that one counts as unchanged. Empty list = compatible."""
     f_old, f_new = flatten_config(old), flatten_config(new)
+    added = added or {}
     out = []
     for key in sorted(set(f_old) | set(f_new)):
         if _is_allowed(key, allowed):
             continue
         a, b = f_old.get(key, _MISSING), f_new.get(key, _MISSING)
+        if key not in f_old and key in added and key in f_new and _same(added[key], b):
+            continue
         if key not in f_old or key not in f_new or not _same(a, b):
             out.append(f"{key}: {_show(a)} -> {_show(b)}")
     return out
@@ -192,13 +198,16 @@ def load_config(run_dir: Path) -> dict[str, Any]:
 
 
 def prepare_run_dir(out: Path, config_dict: Mapping[str, Any], resume: bool,
-                    allowed_to_differ: Collection[str] = ()) -> Path:
+                    allowed_to_differ: Collection[str] = (),
+                    added_keys: Mapping[str, Any] | None = None) -> Path:
     """Create (new run) or validate (resume) the run folder and return its absolute path.
 
     New run (``resume=False``): ``out`` must not exist or be empty; it is created and
     ``config.json`` is written atomically.
     Resume: ``out/config.json`` must exist and match ``config_dict`` on every key not in
-    ``allowed_to_differ`` (dotted paths; a key also allows everything below it). On a
+    ``allowed_to_differ`` (dotted paths; a key also allows everything below it), a key
+    the saved config lacks counting as unchanged when ``added_keys`` gives it the value it
+    has now (see :func:`config_diff`). On a
     mismatch ``ResumeMismatchError`` lists the keys and nothing is written. When only
     allowed keys differ, the old file is kept as ``config.resume-<k>.json`` and
     ``config.json`` is replaced by the new config (the file always describes the latest
@@ -222,7 +231,7 @@ def prepare_run_dir(out: Path, config_dict: Mapping[str, Any], resume: bool,
             "Fix: drop --resume to start a new run, or point --out at an existing run."
         )
     old = load_config(out)
-    differences = config_diff(old, new, allowed_to_differ)
+    differences = config_diff(old, new, allowed_to_differ, added_keys)
     if differences:
         raise ResumeMismatchError(out, differences)
     if old != new:
