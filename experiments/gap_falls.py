@@ -97,9 +97,16 @@ def main(argv: list[str] | None = None) -> None:
     out: dict[str, dict] = {"fall_rate": {}, "endings": {}, "episodes": {}}
     for group, levels in GROUPS.items():
         kb, nb = fall_tally(rows[base], levels)
+        if not any(fall_tally(rows[name], levels)[1] for name in arms):
+            print(f"{group:>10}: not evaluated in any arm")  # e.g. viploco-eval --levels 0
+            continue
         for name in arms:
             k, n = fall_tally(rows[name], levels)
-            row = {"falls": k, "episodes": n, "fall_rate": k / n if n else float("nan")}
+            row = {"falls": k, "episodes": n, "fall_rate": k / n if n else None}
+            if not n:
+                print(f"{group:>10}  {name:>8}: not evaluated")
+                out["fall_rate"].setdefault(group, {})[name] = row
+                continue
             line = f"{group:>10}  {name:>8}: fall rate {k}/{n} = {row['fall_rate']:.3f}"
             if name != base and n and nb:
                 d = newcombe_difference(k, n, kb, nb)

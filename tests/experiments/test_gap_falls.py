@@ -112,3 +112,19 @@ def test_bad_arguments_are_named(tmp_path, capsys):
     with pytest.raises(SystemExit):
         gap_falls.main([f"A={d}", f"A={d}"])
     assert "two arms are named 'A'" in capsys.readouterr().err
+
+
+def test_a_level_group_no_arm_evaluated_is_skipped(tmp_path, capsys):
+    a = _eval_dir(tmp_path / "a", {0: 0.25})     # as `viploco-eval --levels 0` writes
+    b = _eval_dir(tmp_path / "b", {0: 0.5})
+    c = _eval_dir(tmp_path / "c", {0: 0.5, 3: 1.0})
+    out = tmp_path / "falls.json"
+    gap_falls.main([f"A={a}", f"B={b}", "--out", str(out)])
+    doc = json.loads(out.read_text(), parse_constant=pytest.fail)   # no NaN written
+    assert list(doc["fall_rate"]) == ["level 0"]
+    assert "levels 1-9: not evaluated in any arm" in capsys.readouterr().out
+    gap_falls.main([f"A={a}", f"C={c}", "--out", str(out)])
+    rest = json.loads(out.read_text())["fall_rate"]["levels 1-9"]
+    assert rest["A"] == {"falls": 0, "episodes": 0, "fall_rate": None}
+    assert (rest["C"]["falls"], rest["C"]["episodes"]) == (20, 20)
+    assert "levels 1-9         A: not evaluated" in capsys.readouterr().out
