@@ -48,7 +48,20 @@ def test_labels_seeds_and_baseline(tmp_path, capsys):
     climb = next(r for r in doc["rows"] if r["terrain"] == "climb" and r["level"] == "all")
     assert (climb["arm"], climb["episodes_arm"], climb["episodes_baseline"]) == ("plan", 80, 40)
     assert climb["success_arm"] == pytest.approx(0.55)
+    assert climb["seeds_arm"] is None          # the baseline has one file: no seed table
+    assert "over seeds" not in (out / "comparison.md").read_text()
     assert not (out / "success_return.png").exists()
+    # two files on both sides: the per-terrain rows are also compared over seeds
+    write_results(_rows("none", 0.7, 10.0), tmp_path / "b1")
+    cli.main([f"plan={tmp_path / 'a0'},{tmp_path / 'a1'}",
+              f"blind={tmp_path / 'b'},{tmp_path / 'b1'}", "--baseline", "blind",
+              "--out", str(out), "--no-plot"])
+    assert "over seeds (2 vs 2)" in capsys.readouterr().out
+    doc = json.loads((out / "comparison.json").read_text())
+    climb = next(r for r in doc["rows"] if r["terrain"] == "climb" and r["level"] == "all")
+    assert (climb["seeds_arm"], climb["seeds_baseline"]) == (2, 2)
+    assert climb["seed_success_verdict"] == "no detectable difference"   # 0.5, 0.6 vs 0.5, 0.7
+    assert "## Per terrain over seeds" in (out / "comparison.md").read_text()
     # two unlabelled arms of the same method + planner get their folder names
     specs = [cli.parse_arm(str(tmp_path / "a0")), cli.parse_arm(str(tmp_path / "a1"))]
     labels = cli.arm_labels(specs, [_rows("mppi", 0.5, 1.0)] * 2)

@@ -80,3 +80,50 @@ def test_markdown_and_summary_say_the_verdict():
     assert "100 % / 20 %" in md and "+80 (" in md
     (line,) = compare.summary_lines(terrains)
     assert line.startswith("go1 climb: mppi vs none: higher success (+80 pts")
+
+
+def test_comparison_over_seeds_takes_each_file_as_one_sample():
+    # arm: 3 files with 4/20, 8/20, 12/20 successes on climb 0 and returns 10, 12, 14;
+    # baseline: 2 files with 2/20 and 6/20, returns 10 and 10
+    arm = compare.arm_from_files("a", [[_row("climb", 0, k / 20, r)] for k, r in
+                                       ((4, 10.0), (8, 12.0), (12, 14.0))])
+    base = compare.arm_from_files("b", [[_row("climb", 0, 0.1, 10.0)],
+                                        [_row("climb", 0, 0.3, 10.0)]])
+    assert arm.cells[("go1", "climb", 0)].successes == 24 and len(arm.files) == 3
+    _, terrains = compare.compare_arms(arm, base)
+    s = terrains[0].seeds
+    assert (s.seeds_arm, s.seeds_baseline) == (3, 2)
+    # by hand: rates 0.2/0.4/0.6 (mean 0.4, sample var 0.04) vs 0.1/0.3 (0.2, var 0.02);
+    # se^2 = 0.04/3 + 0.02/2 = 0.02333; Welch dof = se^4 / ((0.04/3)^2/2 + 0.01^2/1) = 2.882
+    se2 = 0.04 / 3 + 0.02 / 2
+    dof = se2 ** 2 / ((0.04 / 3) ** 2 / 2 + 0.01 ** 2)
+    assert dof == pytest.approx(2.882, abs=1e-3)
+    half = float(stats._st.t.ppf(0.975, dof)) * math.sqrt(se2)
+    assert s.success_diff.estimate == pytest.approx(0.2)
+    assert (s.success_diff.low, s.success_diff.high) == (pytest.approx(0.2 - half),
+                                                         pytest.approx(0.2 + half))
+    assert s.success_verdict == compare.SAME                 # half-width ~0.5
+    assert s.return_diff.estimate == pytest.approx(2.0)      # 12 - 10; baseline has no spread
+    # the pooled row is unchanged by the files: 24/60 vs 8/40
+    assert terrains[0].success_diff == stats.newcombe_difference(24, 60, 8, 40)
+    row = terrains[0].row()
+    assert row["seeds_arm"] == 3 and row["seed_success_verdict"] == compare.SAME
+    assert "over seeds (3 vs 2): success no detectable difference" in \
+        compare.summary_lines(terrains)[0]
+    # one file on either side: no comparison over seeds, and no table
+    single = compare.arm_from_files("c", [[_row("climb", 0, 0.5)]])
+    _, t1 = compare.compare_arms(single, base)
+    assert t1[0].seeds is None and t1[0].row()["seeds_arm"] is None
+    assert compare.seeds_markdown(t1) == ""
+    assert "| 3 / 2 |" in compare.seeds_markdown(terrains)
+    # make_arm (rows already pooled) carries no files
+    assert compare.compare_arms(compare.make_arm("d", [_row("climb", 0, 0.5)]),
+                                base)[1][0].seeds is None
+
+
+def test_comparison_over_seeds_detects_a_difference_larger_than_the_seed_spread():
+    hi = compare.arm_from_files("hi", [[_row("gap", 0, p)] for p in (0.8, 0.85, 0.9)])
+    lo = compare.arm_from_files("lo", [[_row("gap", 0, p)] for p in (0.1, 0.15, 0.2)])
+    s = compare.compare_arms(hi, lo)[1][0].seeds
+    assert s.success_diff.estimate == pytest.approx(0.7)
+    assert s.success_verdict == compare.BETTER and s.success_diff.low > 0.5

@@ -16,8 +16,12 @@ Examples::
 An arm is ``PATH`` or ``LABEL=PATH[,PATH...]``; a PATH is a results.json / results.csv or a
 folder that holds results.json. Without a label an arm is named by its rows' method and
 planner ("vip-loco + mppi"), plus its folder where two arms would share a name. Several
-paths in one arm pool their episodes cell by cell (seeds); pooling treats episodes as
-independent, so it does not show the spread between seeds (the plot's bands over files do).
+paths in one arm pool their episodes cell by cell (seeds). Pooling treats episodes as
+independent, so it does not show the spread between seeds. Where both arms have two or more
+paths, each per-terrain row is therefore also compared over seeds: each path's success rate
+and mean return over the row's cells, with Welch's interval over paths. That table, and the
+"over seeds" part of the printed verdicts, is the one to trust before claiming a
+difference. The plot's bands over files show the same spread.
 
 Writes ``DIR/comparison.json`` (per-cell and per-terrain rows, with the inputs and the
 confidence level), ``DIR/comparison.csv``, ``DIR/comparison.md`` (tables) and
@@ -133,9 +137,10 @@ def run(args: CompareArgs) -> tuple[Path, list[str]]:
         raise UsageError(str(e)) from None
     specs = [parse_arm(a) for a in args.arms]
     try:
-        rows = [[r for p in s.paths for r in read_results(p)] for s in specs]
+        file_rows = [[read_results(p) for p in s.paths] for s in specs]
     except (ValueError, json.JSONDecodeError) as e:
         raise UsageError(f"could not read results: {e}") from None
+    rows = [[r for f in files for r in f] for files in file_rows]
     labels = arm_labels(specs, rows)
     if args.baseline and args.baseline not in labels:
         raise UsageError(f"--baseline {args.baseline!r} is none of the arms: {labels}")
@@ -145,7 +150,7 @@ def run(args: CompareArgs) -> tuple[Path, list[str]]:
         print(f"note: the arms were evaluated under different settings, {line}", flush=True)
     base_i = labels.index(args.baseline) if args.baseline else 0
     try:
-        arms = [compare.make_arm(lb, r) for lb, r in zip(labels, rows)]
+        arms = [compare.arm_from_files(lb, f) for lb, f in zip(labels, file_rows)]
         cell_rows: list[compare.Comparison] = []
         terrain_rows: list[compare.Comparison] = []
         for i, arm in enumerate(arms):
@@ -167,7 +172,11 @@ def run(args: CompareArgs) -> tuple[Path, list[str]]:
                       json.dumps(doc, indent=2, allow_nan=True) + "\n")
     atomic_write_text(out / "comparison.csv", csv_text(flat))
     pct = f"{100 * args.confidence:g} %"
+    seeds_md = compare.seeds_markdown(
+        terrain_rows, f"## Per terrain over seeds (each results file one sample; Welch {pct} "
+        "intervals)")
     md = (compare.markdown(terrain_rows, f"## Per terrain (levels pooled; {pct} intervals)")
+          + (f"\n{seeds_md}" if seeds_md else "")
           + "\n" + compare.markdown(cell_rows, f"## Per cell ({pct} intervals)"))
     if differ:
         md = ("Note: the arms were evaluated under different settings:\n\n"

@@ -15,6 +15,12 @@ about 30 points of success rate are detectable in one cell, and the per-terrain 
 episodes over 10 levels) are the ones to read first. Pooling treats episodes as
 independent: seeds pooled into one arm hide the seed-to-seed spread, which the plot's bands
 over files show instead. 60 cells at 95 % give about 3 false "detections" by chance.
+
+When both arms hold two or more files (seeds), each per-terrain row also compares them with
+the file as the unit (:class:`SeedComparison`): each file's success rate and mean return
+over the row's cells, then Welch's interval over files. That interval includes the
+seed-to-seed spread, which the pooled one leaves out. It is the one to trust before claiming
+a difference between methods. With three seeds per arm it detects only large differences.
 """
 
 from __future__ import annotations
@@ -54,6 +60,9 @@ class Arm:
 
     label: str
     cells: dict[tuple[str, str, int], Cell]
+    files: tuple[dict[tuple[str, str, int], Cell], ...] = ()
+    """The cells of each results file on its own (:func:`arm_from_files`); empty when the
+    arm was built from pooled rows (:func:`make_arm`)."""
 
 
 def _cell_of(row: dict[str, Any], where: str) -> Cell:
@@ -92,6 +101,63 @@ def make_arm(label: str, rows: Sequence[dict[str, Any]]) -> Arm:
     return Arm(label, {k: _pool(v) for k, v in sorted(acc.items())})
 
 
+def arm_from_files(label: str, files: Sequence[Sequence[dict[str, Any]]]) -> Arm:
+    """An arm from the rows of each of its results files (``files[i]``: file i's rows): the
+    cells pooled over files as :func:`make_arm` pools them, plus each file's own cells for
+    the comparison over seeds."""
+    pooled = make_arm(label, [r for rows in files for r in rows])
+    return dataclasses.replace(pooled, files=tuple(make_arm(label, rows).cells
+                                                   for rows in files if rows))
+
+
+@dataclasses.dataclass(frozen=True)
+class SeedComparison:
+    """Arm minus baseline with each results file (seed) as one sample: per file, the success
+    rate and the mean return over the compared cells it has; Welch's interval over files."""
+
+    seeds_arm: int
+    seeds_baseline: int
+    success_diff: stats.Interval
+    return_diff: stats.Interval
+
+    @property
+    def success_verdict(self) -> str:
+        return verdict(self.success_diff)
+
+    @property
+    def return_verdict(self) -> str:
+        return verdict(self.return_diff)
+
+
+def _per_file(arm: Arm, keys: Sequence[tuple[str, str, int]]) -> list[tuple[float, float]]:
+    out = []
+    for cells in arm.files:
+        have = [cells[k] for k in keys if k in cells]
+        if have:
+            n = sum(c.episodes for c in have)
+            out.append((sum(c.successes for c in have) / n,
+                        sum(c.mean_return * c.episodes for c in have) / n))
+    return out
+
+
+def _spread(values: Sequence[float]) -> tuple[float, float, int]:
+    n = len(values)
+    mean = sum(values) / n
+    return mean, math.sqrt(sum((v - mean) ** 2 for v in values) / n), n
+
+
+def compare_seeds(arm: Arm, baseline: Arm, keys: Sequence[tuple[str, str, int]],
+                  confidence: float = 0.95) -> SeedComparison | None:
+    """The comparison over files on ``keys``; None unless both arms have 2 or more files
+    with at least one of those cells."""
+    a, b = _per_file(arm, keys), _per_file(baseline, keys)
+    if len(a) < 2 or len(b) < 2:
+        return None
+    diffs = [stats.welch_difference(*_spread([x[i] for x in a]), *_spread([x[i] for x in b]),
+                                    confidence) for i in (0, 1)]
+    return SeedComparison(len(a), len(b), *diffs)
+
+
 @dataclasses.dataclass(frozen=True)
 class Comparison:
     """Arm minus baseline on one cell, or on one terrain (``level`` = "all")."""
@@ -109,6 +175,9 @@ class Comparison:
     return_arm: float
     return_baseline: float
     return_diff: stats.Interval
+    seeds: SeedComparison | None = None
+    """The same difference with each results file as one sample (per-terrain rows of arms
+    with 2 or more files each), else None."""
 
     @property
     def success_verdict(self) -> str:
@@ -134,7 +203,23 @@ class Comparison:
             "return_diff_low": self.return_diff.low,
             "return_diff_high": self.return_diff.high,
             "return_verdict": self.return_verdict,
+            **_seed_fields(self.seeds),
         }
+
+
+def _seed_fields(s: SeedComparison | None) -> dict[str, Any]:
+    if s is None:
+        return {k: None for k in ("seeds_arm", "seeds_baseline", "seed_success_diff_low",
+                                  "seed_success_diff_high", "seed_success_verdict",
+                                  "seed_return_diff_low", "seed_return_diff_high",
+                                  "seed_return_verdict")}
+    return {"seeds_arm": s.seeds_arm, "seeds_baseline": s.seeds_baseline,
+            "seed_success_diff_low": s.success_diff.low,
+            "seed_success_diff_high": s.success_diff.high,
+            "seed_success_verdict": s.success_verdict,
+            "seed_return_diff_low": s.return_diff.low,
+            "seed_return_diff_high": s.return_diff.high,
+            "seed_return_verdict": s.return_verdict}
 
 
 def verdict(diff: stats.Interval) -> str:
@@ -185,9 +270,11 @@ def compare_arms(arm: Arm, baseline: Arm, confidence: float = 0.95
         keys = [k for k in common if k[0] == robot]
         if len({k[1] for k in keys}) > 1:  # every shared cell of the robot, pooled
             groups[(robot, ALL_TERRAINS)] = keys
-    terrains = [_compare(r, t, ALL_LEVELS, arm, _pool([arm.cells[k] for k in keys]),
-                         baseline, _pool([baseline.cells[k] for k in keys]), confidence)
-                for (r, t), keys in groups.items()]
+    terrains = [dataclasses.replace(
+        _compare(r, t, ALL_LEVELS, arm, _pool([arm.cells[k] for k in keys]), baseline,
+                 _pool([baseline.cells[k] for k in keys]), confidence),
+        seeds=compare_seeds(arm, baseline, keys, confidence))
+        for (r, t), keys in groups.items()]
     return cells, terrains
 
 
@@ -217,6 +304,25 @@ def markdown(rows: Sequence[Comparison], title: str | None = None) -> str:
     return f"{title}\n\n{text}" if title else text
 
 
+def seeds_markdown(rows: Sequence[Comparison], title: str | None = None) -> str:
+    """A markdown table of the rows' comparisons over seeds (rows without one are left
+    out; empty string when none has one)."""
+    rows = [c for c in rows if c.seeds is not None]
+    if not rows:
+        return ""
+    head = ("| robot | terrain | level | arm vs baseline | seeds | Δ success [pts] (95 % CI) | "
+            "verdict | Δ return (95 % CI) | verdict |\n|---|---|---|---|---|---|---|---|---|\n")
+    lines = [
+        f"| {c.robot} | {c.terrain} | {c.level} | {c.arm} vs {c.baseline} | "
+        f"{c.seeds.seeds_arm} / {c.seeds.seeds_baseline} | "
+        f"{_pct(c.seeds.success_diff.estimate)} ({_pct(c.seeds.success_diff.low)}, "
+        f"{_pct(c.seeds.success_diff.high)}) | {c.seeds.success_verdict} | "
+        f"{_num(c.seeds.return_diff.estimate)} ({_num(c.seeds.return_diff.low)}, "
+        f"{_num(c.seeds.return_diff.high)}) | {c.seeds.return_verdict} |" for c in rows]
+    text = head + "\n".join(lines) + "\n"
+    return f"{title}\n\n{text}" if title else text
+
+
 def summary_lines(terrain_rows: Sequence[Comparison]) -> list[str]:
     """One plain sentence per terrain: where the arm helps, hurts or makes no detectable
     difference in success rate (and return), over the levels compared."""
@@ -229,7 +335,11 @@ def summary_lines(terrain_rows: Sequence[Comparison]) -> list[str]:
             f"{c.robot} {c.terrain}: {c.arm} vs {c.baseline}: {what} "
             f"({_pct(c.success_diff.estimate)} pts, 95 % CI {_pct(c.success_diff.low)} to "
             f"{_pct(c.success_diff.high)}; {c.episodes_arm} vs {c.episodes_baseline} episodes)"
-            f"; return {c.return_verdict} ({_num(c.return_diff.estimate)})")
+            f"; return {c.return_verdict} ({_num(c.return_diff.estimate)})"
+            + ("" if c.seeds is None else
+               f"; over seeds ({c.seeds.seeds_arm} vs {c.seeds.seeds_baseline}): success "
+               f"{c.seeds.success_verdict} (95 % CI {_pct(c.seeds.success_diff.low)} to "
+               f"{_pct(c.seeds.success_diff.high)} pts)"))
     return out
 
 
