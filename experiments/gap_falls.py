@@ -8,7 +8,10 @@ Each EVAL_DIR is a `viploco-eval --terrain gap` output folder (results.json, tra
 
 1. Fall rate at level 0 (no gap: a fall there is off the corridor's sides or on the ground)
    and over levels 1-9, all episodes of the cells, with the Newcombe 95 % interval of each
-   arm's difference to the baseline (episodes pooled over seeds).
+   arm's difference to the baseline (episodes pooled over seeds). Where both arms have two
+   or more EVAL_DIRs, also each folder's fall rate and the difference over seeds (each folder
+   one sample, Welch's 95 % interval), which includes the spread between seeds that pooling
+   hides.
 2. How env 0's episode of each cell ended, from its trace (the base position at the end):
    success; timeout; a fall beside the corridor (|y| beyond the floor's half-width); a fall
    at a gap (base from 0.3 m before a gap's near edge to 0.5 m past its far edge: Go1's
@@ -25,11 +28,23 @@ import numpy as np
 
 from viploco.cli.compare import UsageError, split_arm
 from viploco.evaluation import load_trace, read_results
-from viploco.evaluation.stats import newcombe_difference, successes
+from viploco.evaluation.stats import newcombe_difference, successes, welch_difference
 
 GROUPS = {"level 0": frozenset({0}), "levels 1-9": frozenset(range(1, 10))}
 BEFORE_GAP_M = 0.3
 PAST_GAP_M = 0.5
+
+
+def seed_rates(per_dir: list[list[dict]], levels: frozenset[int]) -> list[float]:
+    """Each evaluation folder's fall rate over the gap cells of ``levels`` (folders without
+    such a cell are left out)."""
+    tallies = [fall_tally(rows, levels) for rows in per_dir]
+    return [k / n for k, n in tallies if n]
+
+
+def _spread(values: list[float]) -> tuple[float, float, int]:
+    mean = float(np.mean(values))
+    return mean, float(np.std(values)), len(values)
 
 
 def fall_tally(rows: list[dict], levels: frozenset[int]) -> tuple[int, int]:
@@ -92,8 +107,9 @@ def main(argv: list[str] | None = None) -> None:
     if base not in arms:
         p.error(f"--baseline {base!r} is not one of the arms {list(arms)}")
 
-    rows = {name: [r for d in dirs for r in read_results(d / "results.json")]
-            for name, dirs in arms.items()}
+    per_dir = {name: [read_results(d / "results.json") for d in dirs]
+               for name, dirs in arms.items()}
+    rows = {name: [r for rs in per_dir[name] for r in rs] for name in arms}
     out: dict[str, dict] = {"fall_rate": {}, "endings": {}, "episodes": {}}
     for group, levels in GROUPS.items():
         kb, nb = fall_tally(rows[base], levels)
@@ -112,6 +128,14 @@ def main(argv: list[str] | None = None) -> None:
                 d = newcombe_difference(k, n, kb, nb)
                 row.update(difference=d.estimate, ci95=[d.low, d.high])
                 line += f", vs {base} {d.estimate:+.3f} (95 % CI {d.low:+.3f} to {d.high:+.3f})"
+            rates = seed_rates(per_dir[name], levels)
+            row["seed_fall_rates"] = rates
+            base_rates = seed_rates(per_dir[base], levels)
+            if name != base and len(rates) >= 2 and len(base_rates) >= 2:
+                d = welch_difference(*_spread(rates), *_spread(base_rates))
+                row.update(seed_difference=d.estimate, seed_ci95=[d.low, d.high])
+                line += (f"; over seeds ({len(rates)} vs {len(base_rates)}) {d.estimate:+.3f}"
+                         f" (Welch 95 % CI {d.low:+.3f} to {d.high:+.3f})")
             out["fall_rate"].setdefault(group, {})[name] = row
             print(line)
     for name, dirs in arms.items():

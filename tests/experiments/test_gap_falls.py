@@ -128,3 +128,23 @@ def test_a_level_group_no_arm_evaluated_is_skipped(tmp_path, capsys):
     assert rest["A"] == {"falls": 0, "episodes": 0, "fall_rate": None}
     assert (rest["C"]["falls"], rest["C"]["episodes"]) == (20, 20)
     assert "levels 1-9         A: not evaluated" in capsys.readouterr().out
+
+
+def test_fall_rates_over_seeds_take_each_folder_as_one_sample(tmp_path, capsys):
+    a = [_eval_dir(tmp_path / f"a{s}", {0: f}) for s, f in enumerate((0.25, 0.5))]
+    b = [_eval_dir(tmp_path / f"b{s}", {0: f}) for s, f in enumerate((0.75, 0.5))]
+    out = tmp_path / "falls.json"
+    gap_falls.main(["A=" + ",".join(map(str, a)), "B=" + ",".join(map(str, b)),
+                    "--baseline", "B", "--out", str(out)])
+    row = json.loads(out.read_text())["fall_rate"]["level 0"]["A"]
+    assert row["seed_fall_rates"] == [0.25, 0.5]
+    # by hand: means 0.375 vs 0.625, sample variances 0.03125 each; se^2 = 0.03125,
+    # Welch dof = 2, half-width = t(0.975, 2) * sqrt(0.03125) = 4.303 * 0.1768 = 0.761
+    assert row["seed_difference"] == pytest.approx(-0.25)
+    assert row["seed_ci95"] == [pytest.approx(-0.25 - 0.7607, abs=1e-3),
+                                pytest.approx(-0.25 + 0.7607, abs=1e-3)]
+    assert "over seeds (2 vs 2) -0.250" in capsys.readouterr().out
+    # one folder in the baseline: no comparison over seeds
+    gap_falls.main(["A=" + ",".join(map(str, a)), f"B={b[0]}", "--baseline", "B",
+                    "--out", str(out)])
+    assert "seed_difference" not in json.loads(out.read_text())["fall_rate"]["level 0"]["A"]
