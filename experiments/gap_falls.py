@@ -2,7 +2,7 @@
 each recorded episode (one trace per cell), per arm, seeds pooled.
 
     python experiments/gap_falls.py NAME=EVAL_DIR[,EVAL_DIR...] NAME=... [--baseline NAME]
-        [--out FILE.json]
+        [--paired] [--out FILE.json]
 
 Each EVAL_DIR is a `viploco-eval --terrain gap` output folder (results.json, traces/).
 
@@ -11,7 +11,9 @@ Each EVAL_DIR is a `viploco-eval --terrain gap` output folder (results.json, tra
    arm's difference to the baseline (episodes pooled over seeds). Where both arms have two
    or more EVAL_DIRs, also each folder's fall rate and the difference over seeds (each folder
    one sample, Welch's 95 % interval), which includes the spread between seeds that pooling
-   hides.
+   hides. With --paired, folder i of each arm and folder i of the baseline evaluate the same
+   policy under two settings (e.g. with and without --no-pushes): the difference over seeds
+   is then the mean of the per-policy differences, with its Student-t interval.
 2. How env 0's episode of each cell ended, from its trace (the base position at the end):
    success; timeout; a fall beside the corridor (|y| beyond the floor's half-width); a fall
    at a gap (base from 0.3 m before a gap's near edge to 0.5 m past its far edge: Go1's
@@ -28,7 +30,7 @@ import numpy as np
 
 from viploco.cli.compare import UsageError, split_arm
 from viploco.evaluation import load_trace, read_results
-from viploco.evaluation.stats import newcombe_difference, successes, welch_difference
+from viploco.evaluation.stats import mean_interval, newcombe_difference, successes, welch_difference
 
 GROUPS = {"level 0": frozenset({0}), "levels 1-9": frozenset(range(1, 10))}
 BEFORE_GAP_M = 0.3
@@ -89,6 +91,9 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("arms", nargs="+", help="NAME=EVAL_DIR[,EVAL_DIR...]")
     p.add_argument("--baseline", help="arm the others are compared with (default: the last)")
+    p.add_argument("--paired", action="store_true",
+                   help="folder i of every arm evaluates the same policy as folder i of the "
+                        "baseline: compare over seeds pair by pair")
     p.add_argument("--out", type=Path, help="write the numbers as JSON")
     a = p.parse_args(argv)
     arms: dict[str, list[Path]] = {}
@@ -106,6 +111,9 @@ def main(argv: list[str] | None = None) -> None:
     base = a.baseline or list(arms)[-1]
     if base not in arms:
         p.error(f"--baseline {base!r} is not one of the arms {list(arms)}")
+    if a.paired and len({len(dirs) for dirs in arms.values()}) > 1:
+        p.error("--paired needs the same number of folders in every arm, in the same order "
+                f"of policies; got {', '.join(f'{n}: {len(d)}' for n, d in arms.items())}")
 
     per_dir = {name: [read_results(d / "results.json") for d in dirs]
                for name, dirs in arms.items()}
@@ -131,7 +139,14 @@ def main(argv: list[str] | None = None) -> None:
             rates = seed_rates(per_dir[name], levels)
             row["seed_fall_rates"] = rates
             base_rates = seed_rates(per_dir[base], levels)
-            if name != base and len(rates) >= 2 and len(base_rates) >= 2:
+            if name != base and a.paired and len(rates) >= 2 and len(rates) == len(base_rates):
+                d = mean_interval(*_spread([x - y for x, y in zip(rates, base_rates)])[:2],
+                                  len(rates))
+                row.update(seed_difference=d.estimate, seed_ci95=[d.low, d.high],
+                           paired=True)
+                line += (f"; paired over seeds ({len(rates)}) {d.estimate:+.3f}"
+                         f" (t 95 % CI {d.low:+.3f} to {d.high:+.3f})")
+            elif name != base and len(rates) >= 2 and len(base_rates) >= 2:
                 d = welch_difference(*_spread(rates), *_spread(base_rates))
                 row.update(seed_difference=d.estimate, seed_ci95=[d.low, d.high])
                 line += (f"; over seeds ({len(rates)} vs {len(base_rates)}) {d.estimate:+.3f}"

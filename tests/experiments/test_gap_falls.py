@@ -148,3 +148,24 @@ def test_fall_rates_over_seeds_take_each_folder_as_one_sample(tmp_path, capsys):
     gap_falls.main(["A=" + ",".join(map(str, a)), f"B={b[0]}", "--baseline", "B",
                     "--out", str(out)])
     assert "seed_difference" not in json.loads(out.read_text())["fall_rate"]["level 0"]["A"]
+
+
+def test_paired_fall_rates_compare_each_policy_with_itself(tmp_path, capsys):
+    # the same three policies with (B) and without (A) a setting: level-0 fall rates
+    a = [_eval_dir(tmp_path / f"a{s}", {0: f}) for s, f in enumerate((0.35, 0.5, 0.7))]
+    b = [_eval_dir(tmp_path / f"b{s}", {0: f}) for s, f in enumerate((0.45, 0.55, 0.8))]
+    out = tmp_path / "falls.json"
+    gap_falls.main(["A=" + ",".join(map(str, a)), "B=" + ",".join(map(str, b)),
+                    "--baseline", "B", "--paired", "--out", str(out)])
+    row = json.loads(out.read_text())["fall_rate"]["level 0"]["A"]
+    # by hand: differences -0.10, -0.05, -0.10; mean -0.0833, sample std 0.02887,
+    # se 0.01667, t(0.975, 2) = 4.303 -> half-width 0.0717: detectable although the
+    # unpaired interval over seeds is wide
+    assert row["paired"] and row["seed_difference"] == pytest.approx(-0.25 / 3)
+    assert row["seed_ci95"] == [pytest.approx(-0.0833 - 0.0717, abs=1e-3),
+                                pytest.approx(-0.0833 + 0.0717, abs=1e-3)]
+    assert "paired over seeds (3) -0.083" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        gap_falls.main(["A=" + ",".join(map(str, a[:2])), "B=" + ",".join(map(str, b)),
+                        "--paired"])
+    assert "--paired needs the same number of folders" in capsys.readouterr().err
