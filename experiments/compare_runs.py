@@ -29,7 +29,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from viploco.cli.compare import UsageError, split_arm
+from viploco.cli.compare import UsageError, labelled_arms
 from viploco.evaluation import stats
 from viploco.training.logging import read_jsonl
 
@@ -60,18 +60,12 @@ def main() -> None:
     ap.add_argument("--smooth", type=int, default=1,
                     help="moving-average width of the plotted curves [iterations]")
     a = ap.parse_args()
-    arms: dict[str, list[dict[int, dict]]] = {}
-    folders: dict[str, list[str]] = {}
-    for spec in a.runs:
-        try:
-            name, paths = split_arm(spec, need_label=True)
-        except UsageError as e:
-            ap.error(str(e))
-        if name in arms:
-            ap.error(f"two arms are named {name!r}")
-        folders[name] = paths
-        arms[name] = [{int(r["step"]): r for r in read_jsonl(Path(f) / "metrics.jsonl")}
-                      for f in folders[name]]
+    try:
+        folders = labelled_arms(a.runs)
+    except UsageError as e:
+        ap.error(str(e))
+    arms = {name: [{int(r["step"]): r for r in read_jsonl(Path(f) / "metrics.jsonl")}
+                   for f in paths] for name, paths in folders.items()}
     if a.baseline and a.baseline not in arms:
         ap.error(f"--baseline {a.baseline!r} is none of the arms {list(arms)}")
     if a.smooth < 1:

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from viploco.cli.compare import UsageError, split_arm
+from viploco.cli.compare import UsageError, labelled_arms
 from viploco.evaluation import load_trace, read_results
 from viploco.evaluation.stats import mean_interval, newcombe_difference, successes, welch_difference
 
@@ -96,18 +96,14 @@ def main(argv: list[str] | None = None) -> None:
                         "baseline: compare over seeds pair by pair")
     p.add_argument("--out", type=Path, help="write the numbers as JSON")
     a = p.parse_args(argv)
-    arms: dict[str, list[Path]] = {}
-    for spec in a.arms:
-        try:
-            name, paths = split_arm(spec, need_label=True)
-        except UsageError as e:
-            p.error(str(e))
-        if name in arms:
-            p.error(f"two arms are named {name!r}")
-        arms[name] = [Path(s) for s in paths]
-        for d in arms[name]:
-            if not (d / "results.json").is_file():
-                p.error(f"{d}: no results.json (a viploco-eval --terrain gap folder?)")
+    try:
+        arms = {name: [Path(s) for s in paths]
+                for name, paths in labelled_arms(a.arms).items()}
+    except UsageError as e:
+        p.error(str(e))
+    for d in (d for dirs in arms.values() for d in dirs):
+        if not (d / "results.json").is_file():
+            p.error(f"{d}: no results.json (a viploco-eval --terrain gap folder?)")
     base = a.baseline or list(arms)[-1]
     if base not in arms:
         p.error(f"--baseline {base!r} is not one of the arms {list(arms)}")

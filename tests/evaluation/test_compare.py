@@ -102,7 +102,7 @@ def test_comparison_over_seeds_takes_each_file_as_one_sample():
     assert s.success_diff.estimate == pytest.approx(0.2)
     assert (s.success_diff.low, s.success_diff.high) == (pytest.approx(0.2 - half),
                                                          pytest.approx(0.2 + half))
-    assert s.success_verdict == compare.SAME                 # half-width ~0.5
+    assert compare.verdict(s.success_diff) == compare.SAME   # half-width ~0.5
     assert s.return_diff.estimate == pytest.approx(2.0)      # 12 - 10; baseline has no spread
     # the pooled row is unchanged by the files: 24/60 vs 8/40
     assert terrains[0].success_diff == stats.newcombe_difference(24, 60, 8, 40)
@@ -126,4 +126,4 @@ def test_comparison_over_seeds_detects_a_difference_larger_than_the_seed_spread(
     lo = compare.arm_from_files("lo", [[_row("gap", 0, p)] for p in (0.1, 0.15, 0.2)])
     s = compare.compare_arms(hi, lo)[1][0].seeds
     assert s.success_diff.estimate == pytest.approx(0.7)
-    assert s.success_verdict == compare.BETTER and s.success_diff.low > 0.5
+    assert compare.verdict(s.success_diff) == compare.BETTER and s.success_diff.low > 0.5

@@ -103,6 +103,19 @@ def split_arm(text: str, *, need_label: bool = False) -> tuple[str | None, list[
     return label or None, parts
 
 
+def labelled_arms(specs: list[str]) -> dict[str, list[str]]:
+    """``LABEL=PATH[,PATH...]`` specs -> {label: paths as written}, in order. Raises
+    UsageError for a bad spec (:func:`split_arm`) or two arms with one label. Used by the
+    scripts under ``experiments/`` that take labelled arms."""
+    arms: dict[str, list[str]] = {}
+    for spec in specs:
+        label, paths = split_arm(spec, need_label=True)
+        if label in arms:
+            raise UsageError(f"two arms are named {label!r}")
+        arms[label] = paths
+    return arms
+
+
 def parse_arm(text: str) -> ArmSpec:
     """``PATH`` or ``LABEL=PATH[,PATH...]`` -> ArmSpec (files checked to exist)."""
     label, parts = split_arm(text)

@@ -119,14 +119,7 @@ class SeedComparison:
     seeds_baseline: int
     success_diff: stats.Interval
     return_diff: stats.Interval
-
-    @property
-    def success_verdict(self) -> str:
-        return verdict(self.success_diff)
-
-    @property
-    def return_verdict(self) -> str:
-        return verdict(self.return_diff)
+    """Their verdicts: :func:`verdict`."""
 
 
 def _per_file(arm: Arm, keys: Sequence[tuple[str, str, int]]) -> list[tuple[float, float]]:
@@ -216,10 +209,10 @@ def _seed_fields(s: SeedComparison | None) -> dict[str, Any]:
     return {"seeds_arm": s.seeds_arm, "seeds_baseline": s.seeds_baseline,
             "seed_success_diff_low": s.success_diff.low,
             "seed_success_diff_high": s.success_diff.high,
-            "seed_success_verdict": s.success_verdict,
+            "seed_success_verdict": verdict(s.success_diff),
             "seed_return_diff_low": s.return_diff.low,
             "seed_return_diff_high": s.return_diff.high,
-            "seed_return_verdict": s.return_verdict}
+            "seed_return_verdict": verdict(s.return_diff)}
 
 
 def verdict(diff: stats.Interval) -> str:
@@ -316,9 +309,9 @@ def seeds_markdown(rows: Sequence[Comparison], title: str | None = None) -> str:
         f"| {c.robot} | {c.terrain} | {c.level} | {c.arm} vs {c.baseline} | "
         f"{c.seeds.seeds_arm} / {c.seeds.seeds_baseline} | "
         f"{_pct(c.seeds.success_diff.estimate)} ({_pct(c.seeds.success_diff.low)}, "
-        f"{_pct(c.seeds.success_diff.high)}) | {c.seeds.success_verdict} | "
+        f"{_pct(c.seeds.success_diff.high)}) | {verdict(c.seeds.success_diff)} | "
         f"{_num(c.seeds.return_diff.estimate)} ({_num(c.seeds.return_diff.low)}, "
-        f"{_num(c.seeds.return_diff.high)}) | {c.seeds.return_verdict} |" for c in rows]
+        f"{_num(c.seeds.return_diff.high)}) | {verdict(c.seeds.return_diff)} |" for c in rows]
     text = head + "\n".join(lines) + "\n"
     return f"{title}\n\n{text}" if title else text
 
@@ -338,7 +331,7 @@ def summary_lines(terrain_rows: Sequence[Comparison]) -> list[str]:
             f"; return {c.return_verdict} ({_num(c.return_diff.estimate)})"
             + ("" if c.seeds is None else
                f"; over seeds ({c.seeds.seeds_arm} vs {c.seeds.seeds_baseline}): success "
-               f"{c.seeds.success_verdict} (95 % CI {_pct(c.seeds.success_diff.low)} to "
+               f"{verdict(c.seeds.success_diff)} (95 % CI {_pct(c.seeds.success_diff.low)} to "
                f"{_pct(c.seeds.success_diff.high)} pts)"))
     return out
 
