@@ -395,13 +395,19 @@ class Checkpointer:
 
 def _collect_failed_reads() -> None:
     """After a failed read orbax leaves sibling read tasks whose errors asyncio would log
-    (pages of tensorstore specs) whenever they are garbage-collected; collect them now with
-    the asyncio logger muted. The failure itself is reported by ``CheckpointCorruptError``."""
+    (pages of tensorstore specs) whenever they are garbage-collected, and coroutines it never
+    awaited (a RuntimeWarning each); collect them now with the asyncio logger and those
+    warnings muted. The failure itself is reported by ``CheckpointCorruptError``."""
+    import warnings
+
     log = logging.getLogger("asyncio")
     level = log.level
     log.setLevel(logging.CRITICAL)
     try:
-        gc.collect()
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="coroutine .* was never awaited",
+                                    category=RuntimeWarning)
+            gc.collect()
     finally:
         log.setLevel(level)
 
