@@ -107,8 +107,7 @@ def main() -> None:
                     v = per_seed[(lo, hi, m, name)]
                     if name == a.baseline or not v or not b:
                         continue
-                    ci = stats.welch_difference(np.mean(v), np.std(v), len(v),
-                                                np.mean(b), np.std(b), len(b))
+                    ci = stats.welch_difference(*stats.spread(v), *stats.spread(b))
                     differences.append({"window": f"{lo}-{hi}", "metric": m, "arm": name,
                                         "baseline": a.baseline, "seeds": len(v),
                                         "seeds_baseline": len(b), "diff": ci.estimate,

@@ -30,23 +30,24 @@ import numpy as np
 
 from viploco.cli.compare import UsageError, labelled_arms
 from viploco.evaluation import load_trace, read_results
-from viploco.evaluation.stats import mean_interval, newcombe_difference, successes, welch_difference
+from viploco.evaluation.stats import (
+    mean_interval,
+    newcombe_difference,
+    spread,
+    successes,
+    welch_difference,
+)
 
 GROUPS = {"level 0": frozenset({0}), "levels 1-9": frozenset(range(1, 10))}
 BEFORE_GAP_M = 0.3
 PAST_GAP_M = 0.5
 
 
-def seed_rates(per_dir: list[list[dict]], levels: frozenset[int]) -> list[float]:
-    """Each evaluation folder's fall rate over the gap cells of ``levels`` (folders without
-    such a cell are left out)."""
+def seed_rates(per_dir: list[list[dict]], levels: frozenset[int]) -> list[float | None]:
+    """Each evaluation folder's fall rate over the gap cells of ``levels`` (None for a
+    folder without such a cell), in the folders' order."""
     tallies = [fall_tally(rows, levels) for rows in per_dir]
-    return [k / n for k, n in tallies if n]
-
-
-def _spread(values: list[float]) -> tuple[float, float, int]:
-    mean = float(np.mean(values))
-    return mean, float(np.std(values)), len(values)
+    return [k / n if n else None for k, n in tallies]
 
 
 def fall_tally(rows: list[dict], levels: frozenset[int]) -> tuple[int, int]:
@@ -116,34 +117,39 @@ def main(argv: list[str] | None = None) -> None:
     rows = {name: [r for rs in per_dir[name] for r in rs] for name in arms}
     out: dict[str, dict] = {"fall_rate": {}, "endings": {}, "episodes": {}}
     for group, levels in GROUPS.items():
-        kb, nb = fall_tally(rows[base], levels)
-        if not any(fall_tally(rows[name], levels)[1] for name in arms):
+        tally = {name: fall_tally(rows[name], levels) for name in arms}
+        if not any(n for _, n in tally.values()):
             print(f"{group:>10}: not evaluated in any arm")  # e.g. viploco-eval --levels 0
             continue
+        kb, nb = tally[base]
+        base_all = seed_rates(per_dir[base], levels)
+        base_rates = [r for r in base_all if r is not None]
         for name in arms:
-            k, n = fall_tally(rows[name], levels)
+            k, n = tally[name]
             row = {"falls": k, "episodes": n, "fall_rate": k / n if n else None}
             if not n:
                 print(f"{group:>10}  {name:>8}: not evaluated")
                 out["fall_rate"].setdefault(group, {})[name] = row
                 continue
             line = f"{group:>10}  {name:>8}: fall rate {k}/{n} = {row['fall_rate']:.3f}"
-            if name != base and n and nb:
+            if name != base and nb:
                 d = newcombe_difference(k, n, kb, nb)
                 row.update(difference=d.estimate, ci95=[d.low, d.high])
                 line += f", vs {base} {d.estimate:+.3f} (95 % CI {d.low:+.3f} to {d.high:+.3f})"
-            rates = seed_rates(per_dir[name], levels)
+            all_rates = seed_rates(per_dir[name], levels)
+            rates = [r for r in all_rates if r is not None]
             row["seed_fall_rates"] = rates
-            base_rates = seed_rates(per_dir[base], levels)
-            if name != base and a.paired and len(rates) >= 2 and len(rates) == len(base_rates):
-                d = mean_interval(*_spread([x - y for x, y in zip(rates, base_rates)])[:2],
-                                  len(rates))
+            # pairs: folder i of this arm and of the baseline, both with cells of the group
+            pairs = [x - y for x, y in zip(all_rates, base_all)
+                     if x is not None and y is not None]
+            if name != base and a.paired and len(pairs) >= 2:
+                d = mean_interval(*spread(pairs))
                 row.update(seed_difference=d.estimate, seed_ci95=[d.low, d.high],
                            paired=True)
-                line += (f"; paired over seeds ({len(rates)}) {d.estimate:+.3f}"
+                line += (f"; paired over seeds ({len(pairs)}) {d.estimate:+.3f}"
                          f" (t 95 % CI {d.low:+.3f} to {d.high:+.3f})")
             elif name != base and len(rates) >= 2 and len(base_rates) >= 2:
-                d = welch_difference(*_spread(rates), *_spread(base_rates))
+                d = welch_difference(*spread(rates), *spread(base_rates))
                 row.update(seed_difference=d.estimate, seed_ci95=[d.low, d.high])
                 line += (f"; over seeds ({len(rates)} vs {len(base_rates)}) {d.estimate:+.3f}"
                          f" (Welch 95 % CI {d.low:+.3f} to {d.high:+.3f})")

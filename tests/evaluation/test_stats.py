@@ -80,3 +80,10 @@ def test_bad_inputs_name_the_problem():
     with pytest.raises(ValueError, match="confidence level"):
         stats.z_value(1.0)
     assert stats.successes(0.35, 20) == 7
+
+
+def test_spread_is_mean_population_std_and_count():
+    # 0.2, 0.4, 0.6: mean 0.4, population variance (0.04 + 0 + 0.04) / 3
+    mean, std, n = stats.spread([0.2, 0.4, 0.6])
+    assert (mean, n) == (pytest.approx(0.4), 3)
+    assert std == pytest.approx(math.sqrt(0.08 / 3))

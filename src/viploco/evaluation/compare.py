@@ -133,12 +133,6 @@ def _per_file(arm: Arm, keys: Sequence[tuple[str, str, int]]) -> list[tuple[floa
     return out
 
 
-def _spread(values: Sequence[float]) -> tuple[float, float, int]:
-    n = len(values)
-    mean = sum(values) / n
-    return mean, math.sqrt(sum((v - mean) ** 2 for v in values) / n), n
-
-
 def compare_seeds(arm: Arm, baseline: Arm, keys: Sequence[tuple[str, str, int]],
                   confidence: float = 0.95) -> SeedComparison | None:
     """The comparison over files on ``keys``; None unless both arms have 2 or more files
@@ -146,7 +140,8 @@ def compare_seeds(arm: Arm, baseline: Arm, keys: Sequence[tuple[str, str, int]],
     a, b = _per_file(arm, keys), _per_file(baseline, keys)
     if len(a) < 2 or len(b) < 2:
         return None
-    diffs = [stats.welch_difference(*_spread([x[i] for x in a]), *_spread([x[i] for x in b]),
+    diffs = [stats.welch_difference(*stats.spread([x[i] for x in a]),
+                                    *stats.spread([x[i] for x in b]),
                                     confidence) for i in (0, 1)]
     return SeedComparison(len(a), len(b), *diffs)
 

@@ -19,8 +19,10 @@ ddof 0); :func:`sample_std` converts it. All intervals are two-sided at ``level`
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
+import numpy as np
 from scipy import stats as _st
 
 
@@ -88,6 +90,13 @@ def sample_std(population_std: float, n: int) -> float:
     if n < 2:
         return math.nan
     return float(population_std) * math.sqrt(n / (n - 1))
+
+
+def spread(values: Sequence[float]) -> tuple[float, float, int]:
+    """(mean, population std, n) of values, the form :func:`mean_interval` and
+    :func:`welch_difference` take (e.g. one value per seed)."""
+    v = np.asarray(values, dtype=np.float64)
+    return float(v.mean()), float(v.std()), int(v.size)
 
 
 def mean_interval(mean: float, population_std: float, n: int,
