@@ -5,8 +5,10 @@
 # The built-in Go1 policy had 3.8 min; this run's bundle can replace it.
 # Run as: timeout 580 bash experiments/bench/gpu_call_s10t.sh 2>&1 | tee $OUT/log.txt
 # (carry .whl). Comes back under $OUT/run_go1/: metrics.jsonl (copied every 30 s while it
-# trains, so a call stopped at its limit keeps the curve so far), config.json, policy/ (the
-# bundle, written when the time limit ends the run) and nvidia-smi's memory at the end.
+# trains, so a call stopped at its limit keeps the curve so far), config.json, policy.tar (the
+# bundle, written when the time limit ends the run; packed, because the device tool returns
+# at most 16 folder levels and the bundle's orbax weights sit deeper: session 26 lost them)
+# and nvidia-smi's memory at the end. Unpack with `tar xf policy.tar` (gives policy/).
 # CALL_S: the seconds this command may run (default 575).
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
@@ -26,6 +28,6 @@ python3 -m viploco.cli.train --robot go1 --preset quick --iterations 100000 \
   | awk 'NR%25==0 || /resumed|limit|rror|run folder|policy/' | tail -40
 kill $COPIER 2>/dev/null
 cp $R/metrics.jsonl $R/config.json $OUT/run_go1/ 2>/dev/null
-[ -d $R/policy ] && cp -r $R/policy $OUT/run_go1/
+[ -d $R/policy ] && tar cf $OUT/run_go1/policy.tar -C $R policy
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader | tee $OUT/run_go1/gpu.txt
 du -sh $OUT/run_go1/*; echo "=== $(date +%T) done"

@@ -12,8 +12,8 @@ set -u
 source experiments/bench/gpu_setup.sh || exit 1
 run 70 $B env --robot go1 --envs 4096 --steps 50 --repeats 3 --terrain mixed --out $OUT/bench/env_go1_mixed.json
 run 60 $B env --robot go1 --envs 4096 --steps 40 --repeats 2 --terrain flat --out $OUT/bench/env_go1_flat.json
-run 50 $B env --robot cassie --envs 4096 --steps 40 --repeats 2 --terrain flat --out $OUT/bench/env_cassie_flat.json
-run 50 $B env --robot trona1w --envs 4096 --steps 40 --repeats 2 --terrain flat --out $OUT/bench/env_trona1w_flat.json
+run 90 $B env --robot cassie --envs 4096 --steps 40 --repeats 2 --terrain flat --out $OUT/bench/env_cassie_flat.json
+run 90 $B env --robot trona1w --envs 4096 --steps 40 --repeats 2 --terrain flat --out $OUT/bench/env_trona1w_flat.json
 run 90 $B env --robot go1 --envs 1024,16384 --steps 40 --repeats 2 --terrain flat --out $OUT/bench/env_go1_flat_1k_16k.json
 run 90 python3 experiments/bench/env_census.py --robot go1 --out $OUT/bench/env_census
 tar tf $OUT/results.tar; echo "=== $(date +%T) done"

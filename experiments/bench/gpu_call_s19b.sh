@@ -6,7 +6,8 @@
 # sit beside VIP-Loco's (gpu_call_s10t.sh) on one card. Only after issue 4's own run.
 # Run as: CALL_S=<s> timeout <s+10> bash experiments/bench/gpu_call_s19b.sh 2>&1 | tee $OUT/log.txt
 # (carry .whl). Comes back under $OUT/run_him/ and $OUT/run_pip/: metrics.jsonl (copied every
-# 30 s), config.json, policy/ (the bundle, written when the time limit ends a run).
+# 30 s), config.json, policy.tar (the bundle, written when the time limit ends a run; packed,
+# because the device tool returns at most 16 folder levels; `tar xf policy.tar` gives policy/).
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
 CALL_S=${CALL_S:-575}
@@ -23,7 +24,7 @@ train_arm() {  # NAME SECONDS FLAGS...: one time-limited run, its files copied a
     | awk 'NR%25==0 || /resumed|limit|rror|run folder|policy/' | tail -20
   kill $copier 2>/dev/null
   cp $r/metrics.jsonl $r/config.json $OUT/run_$name/ 2>/dev/null
-  [ -d $r/policy ] && cp -r $r/policy $OUT/run_$name/
+  [ -d $r/policy ] && tar cf $OUT/run_$name/policy.tar -C $r policy
 }
 HALF=$(( (CALL_S - (SECONDS - START) - 40) / 2 ))
 train_arm him $HALF --train.feature none --networks.history-encoder him --env.history-length 6
