@@ -94,6 +94,16 @@ class InternalModelConfig:
     recon_depth_scale: float = 1.0
     """Weight of the depth reconstruction (MSE)."""
 
+    # --- kinodynamic state ---------------------------------------------------
+    x_stop_gradient: bool = False
+    """x enters the GRU, the prior d^x (its network and its Euler step) and the heads
+    without gradient, so that only the posterior CoM MSE trains p^x. Off (the paper's
+    Eq. 2 as written): every loss also uses x as a free latent, which pulls it away from the
+    physical state it estimates (``experiments/model_fit.py``; NOTES, session 26)."""
+    estimator_zero_init: bool = False
+    """p^x's output layer starts at zero weights, so the first estimates are x = 0 rather
+    than unit-scale noise (d^x's output layer always starts at zero)."""
+
     # --- kinodynamic prior -------------------------------------------------
     dt: float = 0.1
     """Model step [s] used by the explicit Euler rigid-body prior (10 Hz; the
@@ -183,7 +193,7 @@ LOSS_FIELDS: tuple[str, ...] = (
     "cloning_scale", "com_post_scale", "com_prior_scale", "recon_proprio_scale",
     "recon_depth_scale", "objective", "consistency_scale", "consistency_reward_scale",
     "consistency_value_scale", "consistency_rho", "consistency_horizon", "imag_horizon",
-    "lr", "adam_eps", "grad_clip",
+    "lr", "adam_eps", "grad_clip", "x_stop_gradient",
 )
 
 

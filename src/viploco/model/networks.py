@@ -162,7 +162,8 @@ class InternalModel(nn.Module):
         self.post_out = nn.Dense(c.stoch_flat)
         # estimator p^x(e, h): all of x except the base xy (0 by convention)
         self.estimator_net = MLP(c.head_layers, c.head_units)
-        self.estimator_out = nn.Dense(d.com - 2)
+        self.estimator_out = nn.Dense(
+            d.com - 2, **({"kernel_init": nn.initializers.zeros} if c.estimator_zero_init else {}))
         # rigid-body prior d^x(h, x): force (3), torque (3), joint-velocity change (nj)
         self.dynamics_net = MLP(c.head_layers, c.head_units)
         self.dynamics_out = nn.Dense(6 + d.joints, kernel_init=nn.initializers.zeros,
@@ -232,13 +233,17 @@ class InternalModel(nn.Module):
         seen = symlog(self._network_view(x_prev))
         out = self.dynamics_out(self.dynamics_net(jnp.concatenate([h, seen], -1)))
         mass, inertia = self.physical()
+        if self.cfg.x_stop_gradient:
+            x_prev = jax.lax.stop_gradient(x_prev)
         return rigid_body_step(x_prev, out[..., 0:3], out[..., 3:6], out[..., 6:], mass,
                                inertia, self.cfg.dt)
 
     # --- decoder and heads ----------------------------------------------------
     def _network_view(self, x: Array) -> Array:
-        """x as the GRU and d^x read it: anchored entries zeroed (``frames``) unless
-        ``cfg.networks_read_anchored``."""
+        """x as the GRU, d^x and the heads read it: anchored entries zeroed (``frames``)
+        unless ``cfg.networks_read_anchored``; without gradient with ``cfg.x_stop_gradient``."""
+        if self.cfg.x_stop_gradient:
+            x = jax.lax.stop_gradient(x)
         if self.cfg.networks_read_anchored:
             return x
         return without_anchored(x, anchored_mask(self.cfg, self.dims))

@@ -1,0 +1,236 @@
+"""How well a policy's internal model estimates the kinodynamic state x, entry by entry.
+
+Rolls the policy (actor mean, no planner) out in its own training env (the curriculum's
+tiles at level 0 unless ``--terrain`` names one type) for ``--model-steps`` model steps. At
+every model step it compares the posterior x of Alg. 1 (``imagine_augment``, what the
+actor's feature and the planner's x_0 are) with the training target of that step
+(``viploco.model.frames.com_targets``: the env's com_state in the model's anchor
+convention). It prints the RMSE per group of entries next to the target's own spread (the
+RMSE of always predicting the target's mean), and writes JSON.
+
+With ``--compare-int8`` the same rollout (same keys) is repeated with the weights passed
+through the bundle's storage (int8 kernels, float16 elsewhere; ``training.export``): the
+table then also shows how much of the error the storage adds. Pass a training run folder
+with full-precision checkpoints (``<run>/checkpoints``) for that to mean anything; a bundle
+is already stored in int8.
+
+With ``--traces DIR`` nothing is rolled out: the level-0 traces that ``viploco-eval
+--planner mppi`` wrote (``DIR/trace_*_L0.npz``, env 0's first episode per terrain) give the
+planner's x_0 at each model step against the state then, for the entries a trace holds
+(base height, roll and pitch, joint positions). This reads a GPU evaluation on any machine.
+
+    python experiments/model_fit.py --checkpoint <bundle or run> [--envs 64]
+        [--model-steps 60] [--terrain slope] [--compare-int8] [--out fit.json]
+    python experiments/model_fit.py --traces <eval dir>/traces [--out fit.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+GROUPS = (("base height z [m]", [2]), ("roll, pitch [rad]", [3, 4]),
+          ("lin vel x, y (heading frame) [m/s]", [6, 7]), ("lin vel z [m/s]", [8]),
+          ("ang vel [rad/s]", [9, 10, 11]))
+
+
+def groups(dx: int) -> list[tuple[str, list[int]]]:
+    """(name, indices) of x's entry groups for a state of size dx = 12 + 2 nj."""
+    nj = (dx - 12) // 2
+    return [*GROUPS, ("joint pos [rad]", list(range(12, 12 + nj))),
+            ("joint vel [rad/s]", list(range(12 + nj, dx)))]
+
+
+def rollout(trainer, bundle, key: jax.Array, model_steps: int, terrain_type: int | None):
+    """(post_x, target, mask) (K, B, dx) over ``model_steps`` model steps; mask (K, B) True
+    where the target is defined (the anchored entries are compared as the loss does)."""
+    from viploco import model as im
+    from viploco.model.frames import anchored_mask, com_targets
+    from viploco.training.networks import actor_dist
+
+    e, cfg = trainer.env, trainer.cfg
+    B, decim = cfg.train.num_envs, trainer.decim
+    k_env, k_roll = jax.random.split(key)
+    keys = jax.random.split(k_env, B)
+    if terrain_type is None:
+        env_state = jax.jit(jax.vmap(e.reset))(keys)
+    else:
+        from viploco.evaluation.evaluate import cell_tiles
+        k_tiles, k_eps = jax.random.split(k_env)
+        tiles = cell_tiles(terrain_type, 0, jax.random.split(k_tiles, B), cfg.tiles)
+        env_state = jax.jit(jax.vmap(e.reset_with_terrain))(jax.random.split(k_eps, B), tiles)
+    mp, ac, norm = bundle.model_params, bundle.ac_params, bundle.normalizer
+    step_env = jax.vmap(e.step, in_axes=(0, 0, None))
+
+    @jax.jit
+    def model_step(carry, k):
+        env_state, y, prev_a, first = carry
+        o = env_state.obs
+        X, y = im.imagine_augment(mp, y, prev_a, o.proprio, o.depth, first, None, k)
+        feat = trainer.model_feature(y, X)
+        rec = (y.x, o.com_state, first)
+        a0 = jnp.zeros((B, trainer.num_actions))
+        nxt_first = jnp.zeros((B,), bool)
+        for j in range(decim):
+            pobs = trainer.policy_obs(norm, env_state, feat)
+            a = actor_dist(ac, pobs).mean()
+            if j == 0:
+                a0 = jnp.clip(a, -e.spec.action_clip, e.spec.action_clip)
+            env_state = step_env(env_state, a, j == decim - 1)
+            nxt_first = nxt_first | env_state.done
+            feat = jnp.where(env_state.done[:, None], trainer.initial_feature(mp, B), feat)
+        return (env_state, y, a0, nxt_first), rec
+
+    carry = (env_state, im.initial_state(mp, B), jnp.zeros((B, trainer.num_actions)),
+             jnp.ones((B,), bool))
+    recs = []
+    for k in jax.random.split(k_roll, model_steps):
+        carry, rec = model_step(carry, k)
+        recs.append(jax.device_get(rec))
+    post_x = np.stack([r[0] for r in recs])
+    com = np.stack([r[1] for r in recs])
+    first = np.stack([r[2] for r in recs])
+    post_target, _, _ = com_targets(jnp.asarray(com), jnp.asarray(first),
+                                    cfg.model.heading_frame, trainer.model_dims.unbounded_joints)
+    mask = anchored_mask(cfg.model, trainer.model_dims)
+    return post_x, np.asarray(post_target), mask
+
+
+def table(post_x: np.ndarray, target: np.ndarray,
+          entry_groups: list[tuple[str, list[int]]] | None = None
+          ) -> list[dict[str, float | str]]:
+    """One row per group of entries of (K, B, d) estimates against their targets: the
+    RMSE; the target's spread (the RMSE of always predicting its mean over K and B, the
+    bar an estimate has to beat); the estimate's own spread; the mean error (bias)."""
+    rows = []
+    for name, idx in (entry_groups if entry_groups is not None else groups(post_x.shape[-1])):
+        p, t = post_x[..., idx], target[..., idx]
+        rmse = float(np.sqrt(np.mean((p - t) ** 2)))
+        spread = float(np.sqrt(np.mean((t - t.mean(axis=(0, 1))) ** 2)))
+        rows.append({"entries": name, "rmse": rmse, "target_spread": spread,
+                     "pred_spread": float(np.sqrt(np.mean((p - p.mean(axis=(0, 1))) ** 2))),
+                     "bias": float(np.mean(p - t))})
+    return rows
+
+
+def trace_pairs(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(pred, actual) (K, 3 + nj) from one eval trace: the planner's x_0 (its posterior x)
+    at each of the K model steps with a prediction, and the state at that step, over the
+    entries a trace holds: base height [m], roll, pitch [rad], joint positions [rad]."""
+    from viploco.env.physics import quat_to_rpy
+    from viploco.evaluation.evaluate import load_trace
+
+    tr = load_trace(path)
+    if tr.predicted_com is None:
+        raise ValueError(f"{path} has no predictions (an evaluation with --planner none); "
+                         "pass the traces of a --planner mppi evaluation")
+    made = np.arange(0, tr.predicted_com.shape[0], tr.prediction_stride)
+    nj = (tr.predicted_com.shape[-1] - 12) // 2
+    q = tr.qpos[made]
+    rpy = np.asarray(jax.vmap(quat_to_rpy)(jnp.asarray(q[:, 3:7])))
+    actual = np.concatenate([q[:, 2:3], rpy[:, 0:2], q[:, 7:7 + nj]], axis=-1)
+    x0 = tr.predicted_com[made, 0]
+    pred = np.concatenate([x0[:, 2:3], x0[:, 3:5], x0[:, 12:12 + nj]], axis=-1)
+    return pred, actual
+
+
+def trace_table(paths: list[Path]) -> list[dict[str, float | str]]:
+    """:func:`table`'s rows for the entries of :func:`trace_pairs`, over every trace."""
+    pairs = [trace_pairs(p) for p in paths]
+    pred = np.concatenate([p for p, _ in pairs])[:, None]
+    actual = np.concatenate([a for _, a in pairs])[:, None]
+    nj = pred.shape[-1] - 3
+    rows = []
+    for name, idx in (("base height z [m]", [0]), ("roll, pitch [rad]", [1, 2]),
+                      ("joint pos [rad]", list(range(3, 3 + nj)))):
+        rows.extend(table(pred[..., idx], actual[..., idx], [(name, list(range(len(idx))))]))
+    return rows
+
+
+def print_table(title: str, rows: list[dict[str, float | str]]) -> None:
+    print(f"\n{title}")
+    print(f"{'entries':38s} {'rmse':>8s} {'target spread':>14s} {'pred spread':>12s} "
+          f"{'bias':>8s}")
+    for r in rows:
+        print(f"{r['entries']:38s} {r['rmse']:8.3f} {r['target_spread']:14.3f} "
+              f"{r['pred_spread']:12.3f} {r['bias']:8.3f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--checkpoint", type=Path, default=None,
+                    help="policy bundle or run folder (default: the built-in policy)")
+    ap.add_argument("--robot", default="go1")
+    ap.add_argument("--envs", type=int, default=64)
+    ap.add_argument("--model-steps", type=int, default=60)
+    ap.add_argument("--terrain", default=None, help="one tile type at level 0 (default: the "
+                    "training curriculum's mix at level 0)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--compare-int8", action="store_true")
+    ap.add_argument("--traces", type=Path, default=None,
+                    help="read an MPPI evaluation's trace folder instead of rolling out")
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args(argv)
+    if args.traces is not None:
+        paths = sorted(args.traces.glob("trace_*_L0.npz"))
+        if not paths:
+            raise SystemExit(f"no trace_*_L0.npz in {args.traces}; pass the traces/ folder of "
+                             "a viploco-eval --planner mppi run")
+        rows = trace_table(paths)
+        print_table(f"planner x_0 against the state, {len(paths)} level-0 traces in "
+                    f"{args.traces}", rows)
+        if args.out is not None:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(json.dumps({"traces": [str(p) for p in paths],
+                                            "argv": sys.argv, "rows": rows}, indent=2))
+            print(f"wrote {args.out}")
+        return 0
+
+    import dataclasses
+
+    from viploco.cli.eval import default_checkpoint
+    from viploco.terrain.types import TerrainType
+    from viploco.training.export import compress, expand, load_policy
+    from viploco.training.trainer import Trainer
+
+    ckpt = args.checkpoint if args.checkpoint is not None else default_checkpoint(args.robot)
+    bundle, _ = load_policy(ckpt, robot=args.robot)
+    cfg = dataclasses.replace(bundle.cfg, train=dataclasses.replace(
+        bundle.cfg.train, num_envs=args.envs))
+    trainer = Trainer(cfg)
+    ttype = None if args.terrain is None else int(TerrainType[args.terrain.upper()])
+    key = jax.random.PRNGKey(args.seed)
+    arms = {"loaded weights": bundle}
+    if args.compare_int8:
+        arms["stored (int8) weights"] = expand(compress(bundle))
+    out = {"checkpoint": str(ckpt), "iteration": bundle.iteration, "envs": args.envs,
+           "model_steps": args.model_steps, "terrain": args.terrain or "curriculum mix",
+           "seed": args.seed, "argv": sys.argv, "device": str(jax.devices()[0]), "arms": {}}
+    for name, b in arms.items():
+        post_x, target, _ = rollout(trainer, b, key, args.model_steps, ttype)
+        rows = table(post_x, target)
+        # the training metric model/com_post_mse: the mean over every entry of x (the
+        # anchored ones are 0 in both) and every step, here on the rollout's own data
+        rows.append({"entries": "all (training's model/com_post_mse)",
+                     "rmse": float(np.sqrt(np.mean((post_x - target) ** 2))),
+                     "mse": float(np.mean((post_x - target) ** 2)),
+                     "target_spread": float("nan"), "pred_spread": float("nan"),
+                     "bias": float(np.mean(post_x - target))})
+        out["arms"][name] = rows
+        print_table(f"{name} ({ckpt}, iteration {bundle.iteration}; {args.envs} envs x "
+                    f"{args.model_steps} model steps, {out['terrain']})", rows)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(out, indent=2))
+        print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
