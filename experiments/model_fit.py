@@ -22,6 +22,7 @@ planner's x_0 at each model step against the state then, for the entries a trace
     python experiments/model_fit.py --checkpoint <bundle or run> [--envs 64]
         [--model-steps 60] [--terrain slope] [--compare-int8] [--out fit.json]
     python experiments/model_fit.py --traces <eval dir>/traces [--out fit.json]
+    python experiments/model_fit.py --plot fit.png label=fit_a.json label=fit_b.json ...
 """
 
 from __future__ import annotations
@@ -162,6 +163,41 @@ def print_table(title: str, rows: list[dict[str, float | str]]) -> None:
               f"{r['pred_spread']:12.3f} {r['bias']:8.3f}")
 
 
+def fit_rows(path: Path) -> list[dict[str, float | str]]:
+    """The rows of a JSON this script wrote (its first arm for a rollout file)."""
+    data = json.loads(Path(path).read_text())
+    return data["rows"] if "rows" in data else next(iter(data["arms"].values()))
+
+
+def plot_fits(out_png: Path, labelled: list[tuple[str, Path]]) -> Path:
+    """Bars of RMSE / target spread per entry group, one bar per labelled JSON: below 1 an
+    estimate beats the best constant."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tables = [(label, {r["entries"]: r for r in fit_rows(p)
+                       if np.isfinite(r["target_spread"]) and r["target_spread"] > 0})
+              for label, p in labelled]
+    names = [n for n in tables[0][1] if all(n in t for _, t in tables)]
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(names) + 2), 3.6))
+    w = 0.8 / len(tables)
+    for i, (label, t) in enumerate(tables):
+        ratio = [t[n]["rmse"] / t[n]["target_spread"] for n in names]
+        ax.bar(np.arange(len(names)) + (i - (len(tables) - 1) / 2) * w, ratio, w, label=label)
+    ax.axhline(1.0, color="k", lw=1, ls="--")
+    ax.set_xticks(np.arange(len(names)), [n.replace(" [", "\n[") for n in names], fontsize=8)
+    ax.set_ylabel("RMSE / target spread")
+    ax.set_title("posterior x against its target (1 = a constant's error)")
+    ax.legend(fontsize=8, frameon=False)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=120)
+    plt.close(fig)
+    return out_png
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", type=Path, default=None,
@@ -176,7 +212,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--traces", type=Path, default=None,
                     help="read an MPPI evaluation's trace folder instead of rolling out")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--plot", type=Path, default=None,
+                    help="draw the JSONs given as label=path arguments into this PNG")
+    ap.add_argument("fits", nargs="*", help="label=path of JSONs written by this script "
+                    "(with --plot)")
     args = ap.parse_args(argv)
+    if args.plot is not None:
+        if not args.fits or any("=" not in f for f in args.fits):
+            raise SystemExit("--plot needs label=path arguments, e.g. base=fit_base.json")
+        labelled = [(f.split("=", 1)[0], Path(f.split("=", 1)[1])) for f in args.fits]
+        print(f"wrote {plot_fits(args.plot, labelled)}")
+        return 0
     if args.traces is not None:
         paths = sorted(args.traces.glob("trace_*_L0.npz"))
         if not paths:

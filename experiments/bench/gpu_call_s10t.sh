@@ -9,7 +9,8 @@
 # bundle, written when the time limit ends the run; packed, because the device tool returns
 # at most 16 folder levels and the bundle's orbax weights sit deeper: session 26 lost them)
 # and nvidia-smi's memory at the end. Unpack with `tar xf policy.tar` (gives policy/).
-# CALL_S: the seconds this command may run (default 575).
+# CALL_S: the seconds this command may run (default 575). TRAIN_FLAGS: extra viploco-train
+# flags (e.g. "--model.x-stop-gradient --model.estimator-zero-init", session 26's A/B arm).
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
 CALL_S=${CALL_S:-575}
@@ -23,7 +24,7 @@ COPIER=$!
 LIMIT=$((CALL_S - (SECONDS - START) - 35))
 echo "=== $(date +%T) training for ${LIMIT}s"
 python3 -m viploco.cli.train --robot go1 --preset quick --iterations 100000 \
-  --train.checkpoint-every 100 --no-tensorboard --time-limit-s $LIMIT --out $R 2>&1 \
+  --train.checkpoint-every 100 --no-tensorboard --time-limit-s $LIMIT --out $R ${TRAIN_FLAGS:-} 2>&1 \
   | grep -v -i "import warp\|mujoco_warp" | tr '\r' '\n' \
   | awk 'NR%25==0 || /resumed|limit|rror|run folder|policy/' | tail -40
 kill $COPIER 2>/dev/null

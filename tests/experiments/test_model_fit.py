@@ -80,3 +80,17 @@ def test_trace_mode_refuses_a_trace_without_predictions(tmp_path):
                             terminated=True), path)
     with pytest.raises(ValueError, match="--planner mppi"):
         model_fit.trace_pairs(path)
+
+
+def test_plot_draws_labelled_fits_and_refuses_unlabelled_ones(tmp_path):
+    rows = [{"entries": "base height z [m]", "rmse": 0.2, "target_spread": 0.1,
+             "pred_spread": 0.1, "bias": 0.0}]
+    a = tmp_path / "a.json"
+    a.write_text(__import__("json").dumps({"rows": rows}))
+    b = tmp_path / "b.json"
+    b.write_text(__import__("json").dumps({"arms": {"loaded weights": rows}}))
+    out = tmp_path / "fit.png"
+    assert model_fit.main(["--plot", str(out), f"a={a}", f"b={b}"]) == 0
+    assert out.stat().st_size > 1000
+    with pytest.raises(SystemExit, match="label=path"):
+        model_fit.main(["--plot", str(out), str(a)])

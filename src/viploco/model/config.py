@@ -193,7 +193,7 @@ LOSS_FIELDS: tuple[str, ...] = (
     "cloning_scale", "com_post_scale", "com_prior_scale", "recon_proprio_scale",
     "recon_depth_scale", "objective", "consistency_scale", "consistency_reward_scale",
     "consistency_value_scale", "consistency_rho", "consistency_horizon", "imag_horizon",
-    "lr", "adam_eps", "grad_clip", "x_stop_gradient",
+    "lr", "adam_eps", "grad_clip",
 )
 
 

@@ -1,0 +1,65 @@
+"""The two options of the kinodynamic estimate x (session 26): ``x_stop_gradient`` keeps
+every loss but the posterior CoM MSE from training p^x without changing any value;
+``estimator_zero_init`` zeroes p^x's output kernel and nothing else."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import flax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from viploco.model import init_params, model_loss
+from viploco.model.config import check_compatible
+
+from conftest import CFG, DIMS, FAST_COMPILE
+
+
+def _flat(tree) -> dict:
+    return flax.traverse_util.flatten_dict(flax.core.unfreeze(tree))
+
+
+def _estimator_grads(params, batch, cfg):
+    """Loss value and the gradient leaves of p^x (estimator_net, estimator_out) of the model
+    loss under ``cfg`` (here: every term but the posterior CoM MSE)."""
+    def loss(p):
+        return model_loss(p, batch, jax.random.PRNGKey(3), cfg)[0]
+    value, grads = jax.jit(jax.value_and_grad(loss), compiler_options=FAST_COMPILE)(params)
+    flat = _flat(grads.variables)
+    return value, [np.asarray(g) for k, g in flat.items() if k[0].startswith("estimator")]
+
+
+def test_stop_gradient_leaves_values_and_cuts_the_other_losses_off_p_x(params, batch):
+    sg_cfg = dataclasses.replace(CFG, x_stop_gradient=True)
+    sg_params = init_params(jax.random.PRNGKey(0), sg_cfg, DIMS)  # the fixture's key
+    for a, b in zip(jax.tree.leaves(params.variables), jax.tree.leaves(sg_params.variables)):
+        np.testing.assert_array_equal(a, b)
+    no_post = {"com_post_scale": 0.0}
+    v_base, g_base = _estimator_grads(params, batch, dataclasses.replace(CFG, **no_post))
+    v_sg, g_sg = _estimator_grads(sg_params, batch, dataclasses.replace(sg_cfg, **no_post))
+    assert float(v_sg) == pytest.approx(float(v_base), rel=1e-6)
+    # without the option the heads, the GRU and the prior train p^x through x ...
+    assert max(float(np.abs(g).max()) for g in g_base) > 1e-6
+    # ... with it, nothing but the posterior CoM MSE (weighted 0 here) does
+    assert all(float(np.abs(g).max()) == 0.0 for g in g_sg)
+
+
+def test_stop_gradient_is_part_of_the_model_not_a_loss_field(params):
+    with pytest.raises(ValueError):
+        check_compatible(params.cfg, dataclasses.replace(params.cfg, x_stop_gradient=True))
+
+
+def test_zero_init_zeroes_the_estimator_kernel_only(params):
+    z = init_params(jax.random.PRNGKey(0), dataclasses.replace(CFG, estimator_zero_init=True),
+                    DIMS)
+    base, zero = _flat(params.variables), _flat(z.variables)
+    assert base.keys() == zero.keys()
+    for k in base:
+        if k == ("estimator_out", "kernel"):
+            assert float(jnp.abs(base[k]).max()) > 0.0
+            np.testing.assert_array_equal(zero[k], 0.0)
+        else:
+            np.testing.assert_array_equal(zero[k], base[k])
