@@ -11,11 +11,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import CFG, DIMS, FAST_COMPILE
 
 from viploco.model import init_params, model_loss
 from viploco.model.config import check_compatible
-
-from conftest import CFG, DIMS, FAST_COMPILE
 
 
 def _flat(tree) -> dict:
