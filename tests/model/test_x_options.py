@@ -62,3 +62,22 @@ def test_zero_init_zeroes_the_estimator_kernel_only(params):
             np.testing.assert_array_equal(zero[k], 0.0)
         else:
             np.testing.assert_array_equal(zero[k], base[k])
+
+
+def test_nominal_bias_makes_the_first_estimate_the_standing_robot(make_inputs):
+    from viploco.model import observe_step
+
+    dims = dataclasses.replace(DIMS, nominal_height=0.3, nominal_q=(0.1, -0.2, 0.3, -1.5))
+    cfg = dataclasses.replace(CFG, estimator_zero_init=True, estimator_nominal_bias=True)
+    p = init_params(jax.random.PRNGKey(0), cfg, dims)
+    post, _, _ = jax.jit(observe_step, compiler_options=FAST_COMPILE)(
+        p, **make_inputs(jax.random.PRNGKey(1)), key=jax.random.PRNGKey(2))
+    want = np.zeros(dims.com)
+    want[2], want[12:16] = 0.3, [0.1, -0.2, 0.3, -1.5]
+    np.testing.assert_allclose(np.asarray(post.x), np.broadcast_to(want, post.x.shape),
+                               atol=1e-7)
+
+
+def test_nominal_q_must_match_the_joints():
+    with pytest.raises(ValueError, match="nominal_q has 2 angles for 4 joints"):
+        dataclasses.replace(DIMS, nominal_q=(0.1, 0.2))

@@ -103,6 +103,11 @@ class InternalModelConfig:
     estimator_zero_init: bool = False
     """p^x's output layer starts at zero weights, so the first estimates are x = 0 rather
     than unit-scale noise (d^x's output layer always starts at zero)."""
+    estimator_nominal_bias: bool = False
+    """p^x's output bias starts at the robot's nominal state (``ModelDims.nominal_height``
+    and ``nominal_q``, 0 elsewhere) instead of 0, so that with ``estimator_zero_init`` the
+    first estimate is the standing robot and the absolute joint angles need not be learned
+    from 0."""
 
     # --- kinodynamic prior -------------------------------------------------
     dt: float = 0.1
@@ -235,6 +240,10 @@ class ModelDims:
     """Indices (0..nj-1) of joints without a position range (TronA1-W's wheels): their
     angle grows without bound and no observation identifies it, so x carries it relative
     to the anchor, like the base xy (``viploco.model.state``)."""
+    nominal_height: float = 0.0
+    """Base height [m] of the standing robot (``InternalModelConfig.estimator_nominal_bias``)."""
+    nominal_q: tuple[float, ...] = ()
+    """Joint angles q0 [rad] of the standing robot, nj of them; () = all 0."""
 
     def __post_init__(self) -> None:
         for name in ("proprio", "action", "joints"):
@@ -246,6 +255,19 @@ class ModelDims:
             raise ValueError(f"ModelDims.unbounded_joints={self.unbounded_joints} must index "
                              f"the {self.joints} joints (0..{self.joints - 1}).")
         object.__setattr__(self, "unbounded_joints", unbounded)
+        nominal_q = tuple(float(v) for v in self.nominal_q)
+        if nominal_q and len(nominal_q) != self.joints:
+            raise ValueError(f"ModelDims.nominal_q has {len(nominal_q)} angles for "
+                             f"{self.joints} joints; pass one per joint or ().")
+        object.__setattr__(self, "nominal_q", nominal_q)
+        object.__setattr__(self, "nominal_height", float(self.nominal_height))
+
+    def nominal_x(self) -> tuple[float, ...]:
+        """(dx,) the standing robot's x: base height, q0; 0 elsewhere."""
+        x = [0.0] * self.com
+        x[2] = self.nominal_height
+        x[COM_BASE_DIM:COM_BASE_DIM + self.joints] = self.nominal_q or [0.0] * self.joints
+        return tuple(x)
 
     @property
     def com(self) -> int:

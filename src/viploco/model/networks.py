@@ -162,8 +162,13 @@ class InternalModel(nn.Module):
         self.post_out = nn.Dense(c.stoch_flat)
         # estimator p^x(e, h): all of x except the base xy (0 by convention)
         self.estimator_net = MLP(c.head_layers, c.head_units)
-        self.estimator_out = nn.Dense(
-            d.com - 2, **({"kernel_init": nn.initializers.zeros} if c.estimator_zero_init else {}))
+        est_init = {}
+        if c.estimator_zero_init:
+            est_init["kernel_init"] = nn.initializers.zeros
+        if c.estimator_nominal_bias:  # the output skips x's first two entries (base xy)
+            nominal = jnp.asarray(d.nominal_x()[2:], jnp.float32)
+            est_init["bias_init"] = lambda key, shape, dtype=jnp.float32: nominal.astype(dtype)
+        self.estimator_out = nn.Dense(d.com - 2, **est_init)
         # rigid-body prior d^x(h, x): force (3), torque (3), joint-velocity change (nj)
         self.dynamics_net = MLP(c.head_layers, c.head_units)
         self.dynamics_out = nn.Dense(6 + d.joints, kernel_init=nn.initializers.zeros,

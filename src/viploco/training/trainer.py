@@ -156,7 +156,9 @@ class Trainer:
         self.model_dims = im.ModelDims(proprio=self.proprio_dim, action=self.num_actions,
                                        joints=(self.com_dim - 12) // 2,
                                        depth_hw=depth_hw,
-                                       unbounded_joints=e.spec.unbounded_joints)
+                                       unbounded_joints=e.spec.unbounded_joints,
+                                       nominal_height=e.spec.nominal_base_height,
+                                       nominal_q=tuple(e.spec.nominal_q))
         horizon = cfg.model.imag_horizon
         feat_dim = (cfg.model.deter + horizon * self.com_dim) if self.use_model else 1
         self.obs_dims = ObsDims(proprio=self.proprio_dim, privileged=shapes["privileged"][0],
