@@ -10,7 +10,8 @@
 # at most 16 folder levels and the bundle's orbax weights sit deeper: session 26 lost them)
 # and nvidia-smi's memory at the end. Unpack with `tar xf policy.tar` (gives policy/).
 # CALL_S: the seconds this command may run (default 575). TRAIN_FLAGS: extra viploco-train
-# flags (e.g. "--model.x-stop-gradient --model.estimator-zero-init", session 26's A/B arm).
+# flags (session 26's A/B arm: "--model.x-stop-gradient --model.estimator-zero-init
+# --model.estimator-nominal-bias").
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
 CALL_S=${CALL_S:-575}
