@@ -198,6 +198,17 @@ def plot_fits(out_png: Path, labelled: list[tuple[str, Path]]) -> Path:
     return out_png
 
 
+def write_json(path: Path | None, obj: dict) -> None:
+    """Write ``obj`` to ``path`` atomically (folders made as needed); None: nothing."""
+    from viploco.training.rundir import atomic_write_text
+
+    if path is None:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(obj, indent=2) + "\n")
+    print(f"wrote {path}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", type=Path, default=None,
@@ -231,11 +242,8 @@ def main(argv: list[str] | None = None) -> int:
         rows = trace_table(paths)
         print_table(f"planner x_0 against the state, {len(paths)} level-0 traces in "
                     f"{args.traces}", rows)
-        if args.out is not None:
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            args.out.write_text(json.dumps({"traces": [str(p) for p in paths],
-                                            "argv": sys.argv, "rows": rows}, indent=2))
-            print(f"wrote {args.out}")
+        write_json(args.out, {"traces": [str(p) for p in paths], "argv": sys.argv,
+                              "rows": rows})
         return 0
 
     import dataclasses
@@ -271,10 +279,7 @@ def main(argv: list[str] | None = None) -> int:
         out["arms"][name] = rows
         print_table(f"{name} ({ckpt}, iteration {bundle.iteration}; {args.envs} envs x "
                     f"{args.model_steps} model steps, {out['terrain']})", rows)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(out, indent=2))
-        print(f"wrote {args.out}")
+    write_json(args.out, out)
     return 0
 
 

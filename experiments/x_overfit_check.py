@@ -123,8 +123,10 @@ def main(argv: list[str] | None = None) -> int:
         for r in rows:
             print(f"{name:9s} {r['step']:5d} " + " ".join(f"{r[g]:10.3f}" for g, _ in GROUPS))
     if args.out is not None:
+        from viploco.training.rundir import atomic_write_text
+
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(out, indent=2))
+        atomic_write_text(args.out, json.dumps(out, indent=2) + "\n")
         print(f"wrote {args.out}")
     return 0
 
