@@ -8,19 +8,13 @@ actor's feature and the planner's x_0 are) with the training target of that step
 convention). It prints the RMSE per group of entries next to the target's own spread (the
 RMSE of always predicting the target's mean), and writes JSON.
 
-With ``--compare-int8`` the same rollout (same keys) is repeated with the weights passed
-through the bundle's storage (int8 kernels, float16 elsewhere; ``training.export``): the
-table then also shows how much of the error the storage adds. Pass a training run folder
-with full-precision checkpoints (``<run>/checkpoints``) for that to mean anything; a bundle
-is already stored in int8.
-
 With ``--traces DIR`` nothing is rolled out: the level-0 traces that ``viploco-eval
 --planner mppi`` wrote (``DIR/trace_*_L0.npz``, env 0's first episode per terrain) give the
 planner's x_0 at each model step against the state then, for the entries a trace holds
 (base height, roll and pitch, joint positions). This reads a GPU evaluation on any machine.
 
     python experiments/model_fit.py --checkpoint <bundle or run> [--envs 64]
-        [--model-steps 60] [--terrain slope] [--compare-int8] [--out fit.json]
+        [--model-steps 60] [--terrain slope] [--out fit.json]
     python experiments/model_fit.py --traces <eval dir>/traces [--out fit.json]
     python experiments/model_fit.py --plot fit.png label=fit_a.json label=fit_b.json ...
 """
@@ -49,18 +43,17 @@ def groups(dx: int) -> list[tuple[str, list[int]]]:
 
 
 def rollout(trainer, bundle, key: jax.Array, model_steps: int, terrain_type: int | None):
-    """(post_x, target, mask) (K, B, dx) over ``model_steps`` model steps; mask (K, B) True
-    where the target is defined (the anchored entries are compared as the loss does)."""
+    """(post_x, target) (K, B, dx) over ``model_steps`` model steps (the anchored entries
+    are 0 in both, as in the loss)."""
     from viploco import model as im
-    from viploco.model.frames import anchored_mask, com_targets
+    from viploco.model.frames import com_targets
     from viploco.training.networks import actor_dist
 
     e, cfg = trainer.env, trainer.cfg
     B, decim = cfg.train.num_envs, trainer.decim
     k_env, k_roll = jax.random.split(key)
-    keys = jax.random.split(k_env, B)
     if terrain_type is None:
-        env_state = jax.jit(jax.vmap(e.reset))(keys)
+        env_state = jax.jit(jax.vmap(e.reset))(jax.random.split(k_env, B))
     else:
         from viploco.evaluation.evaluate import cell_tiles
         k_tiles, k_eps = jax.random.split(k_env)
@@ -99,8 +92,7 @@ def rollout(trainer, bundle, key: jax.Array, model_steps: int, terrain_type: int
     first = np.stack([r[2] for r in recs])
     post_target, _, _ = com_targets(jnp.asarray(com), jnp.asarray(first),
                                     cfg.model.heading_frame, trainer.model_dims.unbounded_joints)
-    mask = anchored_mask(cfg.model, trainer.model_dims)
-    return post_x, np.asarray(post_target), mask
+    return post_x, np.asarray(post_target)
 
 
 def table(post_x: np.ndarray, target: np.ndarray,
@@ -219,7 +211,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--terrain", default=None, help="one tile type at level 0 (default: the "
                     "training curriculum's mix at level 0)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--compare-int8", action="store_true")
     ap.add_argument("--traces", type=Path, default=None,
                     help="read an MPPI evaluation's trace folder instead of rolling out")
     ap.add_argument("--out", type=Path, default=None)
@@ -250,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from viploco.cli.eval import default_checkpoint
     from viploco.terrain.types import TerrainType
-    from viploco.training.export import compress, expand, load_policy
+    from viploco.training.export import load_policy
     from viploco.training.trainer import Trainer
 
     ckpt = args.checkpoint if args.checkpoint is not None else default_checkpoint(args.robot)
@@ -260,25 +251,21 @@ def main(argv: list[str] | None = None) -> int:
     trainer = Trainer(cfg)
     ttype = None if args.terrain is None else int(TerrainType[args.terrain.upper()])
     key = jax.random.PRNGKey(args.seed)
-    arms = {"loaded weights": bundle}
-    if args.compare_int8:
-        arms["stored (int8) weights"] = expand(compress(bundle))
     out = {"checkpoint": str(ckpt), "iteration": bundle.iteration, "envs": args.envs,
            "model_steps": args.model_steps, "terrain": args.terrain or "curriculum mix",
            "seed": args.seed, "argv": sys.argv, "device": str(jax.devices()[0]), "arms": {}}
-    for name, b in arms.items():
-        post_x, target, _ = rollout(trainer, b, key, args.model_steps, ttype)
-        rows = table(post_x, target)
-        # the training metric model/com_post_mse: the mean over every entry of x (the
-        # anchored ones are 0 in both) and every step, here on the rollout's own data
-        rows.append({"entries": "all (training's model/com_post_mse)",
-                     "rmse": float(np.sqrt(np.mean((post_x - target) ** 2))),
-                     "mse": float(np.mean((post_x - target) ** 2)),
-                     "target_spread": float("nan"), "pred_spread": float("nan"),
-                     "bias": float(np.mean(post_x - target))})
-        out["arms"][name] = rows
-        print_table(f"{name} ({ckpt}, iteration {bundle.iteration}; {args.envs} envs x "
-                    f"{args.model_steps} model steps, {out['terrain']})", rows)
+    post_x, target = rollout(trainer, bundle, key, args.model_steps, ttype)
+    rows = table(post_x, target)
+    # the training metric model/com_post_mse: the mean over every entry of x (the anchored
+    # ones are 0 in both) and every step, here on the rollout's own data
+    rows.append({"entries": "all (training's model/com_post_mse)",
+                 "rmse": float(np.sqrt(np.mean((post_x - target) ** 2))),
+                 "mse": float(np.mean((post_x - target) ** 2)),
+                 "target_spread": float("nan"), "pred_spread": float("nan"),
+                 "bias": float(np.mean(post_x - target))})
+    out["arms"]["loaded weights"] = rows  # the key the committed fits carry
+    print_table(f"loaded weights ({ckpt}, iteration {bundle.iteration}; {args.envs} envs x "
+                f"{args.model_steps} model steps, {out['terrain']})", rows)
     write_json(args.out, out)
     return 0
 
