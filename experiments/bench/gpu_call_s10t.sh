@@ -12,7 +12,7 @@
 # CALL_S: the seconds this command may run (default 575). TRAIN_FLAGS: extra viploco-train
 # flags (session 26's A/B arm: "--model.x-stop-gradient --model.estimator-zero-init
 # --model.estimator-nominal-bias"). BENCH_FIRST: robots whose flat-ground env row (4096 envs,
-# `viploco-bench env`, 90 s each, compile included) runs before the training, on the same
+# `viploco-bench env`, at most 120 s each: Cassie's compile outlasted 50 s in session 26) runs before the training, on the same
 # card and inside CALL_S (session 27: "cassie", the row issue 2 still lacks); the rows come
 # back in $OUT/results.tar.
 set -u
@@ -20,7 +20,7 @@ source experiments/bench/gpu_setup.sh || exit 1
 CALL_S=${CALL_S:-575}
 START=$SECONDS
 for r in ${BENCH_FIRST:-}; do
-  run 90 $B env --robot $r --envs 4096 --steps 40 --repeats 2 --terrain flat --out $OUT/bench/env_${r}_flat.json
+  run 120 $B env --robot $r --envs 4096 --steps 40 --repeats 2 --terrain flat --out $OUT/bench/env_${r}_flat.json
 done
 R=/tmp/run_go1
 mkdir -p $OUT/run_go1
