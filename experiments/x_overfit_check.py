@@ -19,6 +19,8 @@ learned nothing does not go below them. Arms:
 - ``zero``: ``estimator_zero_init``;
 - ``sg``: ``x_stop_gradient``;
 - ``fix``: both;
+- ``norm``: ``com_loss_normalized`` (each entry's error over its target variance);
+- ``fixn``: ``fix`` and ``norm``;
 - ``com_only``: the defaults, with every loss weight but the posterior CoM MSE set to 0
   (the bar: p^x trained by its own loss alone).
 
@@ -43,6 +45,9 @@ ARMS = {
     "zero": {"estimator_zero_init": True},
     "sg": {"x_stop_gradient": True},
     "fix": {"estimator_zero_init": True, "x_stop_gradient": True},
+    "norm": {"com_loss_normalized": True},
+    "fixn": {"estimator_zero_init": True, "x_stop_gradient": True,
+             "com_loss_normalized": True},
     "com_only": {"cloning_scale": 0.0, "com_prior_scale": 0.0, "reward_scale": 0.0,
                  "value_scale": 0.0, "kl_scale": 0.0, "recon_proprio_scale": 0.0,
                  "recon_depth_scale": 0.0},

@@ -13,6 +13,7 @@ from viploco.model import Objective, com_targets, make_optimizer, model_loss, tr
 from viploco.model.losses import masked_mean, rollout_mask, shift_time
 
 COMMON = {"model/loss", "model/cloning_nll", "model/com_post_mse", "model/com_prior_mse",
+          "model/com_post_fvu", "model/com_prior_fvu",
           "model/kl", "model/kl_dyn", "model/kl_rep", "model/reward_nll", "model/value_nll",
           "model/post_entropy", "model/prior_entropy", "model/mass", "model/inertia",
           "model/grad_norm"}

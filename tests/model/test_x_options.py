@@ -1,6 +1,8 @@
-"""The two options of the kinodynamic estimate x (session 26): ``x_stop_gradient`` keeps
+"""The options of the kinodynamic estimate x (sessions 26, 27): ``x_stop_gradient`` keeps
 every loss but the posterior CoM MSE from training p^x without changing any value;
-``estimator_zero_init`` zeroes p^x's output kernel and nothing else."""
+``estimator_zero_init`` zeroes p^x's output kernel and nothing else; ``estimator_nominal_bias``
+starts it at the standing robot; ``com_loss_normalized`` weighs each CoM entry by its target
+variance."""
 
 from __future__ import annotations
 
@@ -81,3 +83,30 @@ def test_nominal_bias_makes_the_first_estimate_the_standing_robot(make_inputs):
 def test_nominal_q_must_match_the_joints():
     with pytest.raises(ValueError, match="nominal_q has 2 angles for 4 joints"):
         dataclasses.replace(DIMS, nominal_q=(0.1, 0.2))
+
+
+def test_target_variance_hand_values():
+    from viploco.model.losses import target_variance
+
+    # (T=4, B=1, D=2): entry 0 is 0, 2, 4, 100 with the last sample masked out -> mean 2,
+    # variance (4 + 0 + 4) / 3; entry 1 is constant -> the floor
+    t = jnp.array([[[0.0, 5.0]], [[2.0, 5.0]], [[4.0, 5.0]], [[100.0, 5.0]]])
+    mask = jnp.array([[True], [True], [True], [False]])
+    np.testing.assert_allclose(np.asarray(target_variance(t, mask, 1e-4)), [8.0 / 3.0, 1e-4],
+                               rtol=1e-6)
+    g = jax.grad(lambda a: jnp.sum(target_variance(a, mask, 1e-4)))(t)
+    np.testing.assert_array_equal(np.asarray(g), 0.0)  # a weight, not a term to train
+
+
+def test_normalized_com_loss_is_the_logged_fvu(params, batch):
+    """With every other weight 0, the loss is the posterior CoM term: the plain MSE by
+    default, the fraction of variance unexplained with ``com_loss_normalized`` (both are
+    logged either way, and differ on real data)."""
+    zero = {f: 0.0 for f in ("reward_scale", "value_scale", "kl_scale", "cloning_scale",
+                             "com_prior_scale", "recon_proprio_scale", "recon_depth_scale")}
+    for normalized, metric in ((False, "model/com_post_mse"), (True, "model/com_post_fvu")):
+        cfg = dataclasses.replace(CFG, com_loss_normalized=normalized, **zero)
+        loss, m = jax.jit(lambda p, c=cfg: model_loss(p, batch, jax.random.PRNGKey(3), c),
+                          compiler_options=FAST_COMPILE)(params)
+        assert float(loss) == pytest.approx(float(m[metric]), rel=1e-6)
+        assert float(m["model/com_post_fvu"]) != pytest.approx(float(m["model/com_post_mse"]))

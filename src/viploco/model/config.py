@@ -89,6 +89,16 @@ class InternalModelConfig:
     """Weight of the posterior CoM MSE ||x_t - p^x(e_t, h_t)||^2."""
     com_prior_scale: float = 1.0
     """Weight of the prior CoM MSE ||x_{t+1} - d^x(h, x_t)||^2."""
+    com_loss_normalized: bool = False
+    """Divide each entry's squared CoM error by that entry's target variance over the
+    batch (without gradient; floor ``com_variance_floor``) in both CoM terms, so each of
+    the 36 entries weighs the same: a constant estimate scores 1 per entry. Off (the plain
+    MSE of Eq. 2): the joint velocities (~6 rad^2/s^2) outweigh the height (~0.01 m^2)
+    ~600 to 1. The normalised errors are logged either way (``model/com_post_fvu``,
+    ``model/com_prior_fvu``: fraction of variance unexplained)."""
+    com_variance_floor: float = 1e-4
+    """Smallest target variance a normalised CoM error divides by [unit^2]: (1 cm)^2 or
+    (0.01 rad)^2, so that a nearly constant entry does not blow up the loss."""
     recon_proprio_scale: float = 1.0
     """Weight of the proprioception reconstruction (symlog MSE)."""
     recon_depth_scale: float = 1.0
@@ -195,7 +205,8 @@ class InternalModelConfig:
 # with in these fields, and in no other.
 LOSS_FIELDS: tuple[str, ...] = (
     "kl_dyn", "kl_rep", "free_bits", "reward_scale", "value_scale", "kl_scale",
-    "cloning_scale", "com_post_scale", "com_prior_scale", "recon_proprio_scale",
+    "cloning_scale", "com_post_scale", "com_prior_scale", "com_loss_normalized",
+    "com_variance_floor", "recon_proprio_scale",
     "recon_depth_scale", "objective", "consistency_scale", "consistency_reward_scale",
     "consistency_value_scale", "consistency_rho", "consistency_horizon", "imag_horizon",
     "lr", "adam_eps", "grad_clip",

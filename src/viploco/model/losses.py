@@ -42,6 +42,17 @@ def masked_mean(values: Array, mask: Array) -> Array:
     return jnp.sum(values * mask) / jnp.maximum(jnp.sum(mask), 1.0)
 
 
+def target_variance(target: Array, mask: Array, floor: float) -> Array:
+    """Per-entry variance of ``target`` (..., D) over the samples where ``mask`` (...) is
+    True, at least ``floor``, without gradient: (D,)."""
+    w = mask.astype(target.dtype)[..., None]
+    n = jnp.maximum(jnp.sum(w), 1.0)
+    axes = tuple(range(target.ndim - 1))
+    mean = jnp.sum(target * w, axes) / n
+    var = jnp.sum(w * (target - mean) ** 2, axes) / n
+    return jax.lax.stop_gradient(jnp.maximum(var, floor))
+
+
 def shift_time(a: Array, k: int, fill: float | bool = 0) -> Array:
     """a[t + k] along axis 0, padded with ``fill`` beyond the end: (T, ...) -> (T, ...)."""
     if k == 0:
@@ -169,8 +180,15 @@ def model_loss(
 
     post_target, prior_target, prior_mask = com_targets(
         batch.com_state, is_first, cfg.heading_frame, params.dims.unbounded_joints)
-    com_post = jnp.mean((post.x - post_target) ** 2)
-    com_prior = masked_mean(jnp.mean((prior.x - prior_target) ** 2, axis=-1), prior_mask)
+    post_sq = (post.x - post_target) ** 2
+    prior_sq = (prior.x - prior_target) ** 2
+    ones = jnp.ones(post_sq.shape[:-1], bool)
+    post_fvu = jnp.mean(post_sq / target_variance(post_target, ones, cfg.com_variance_floor))
+    prior_fvu = masked_mean(jnp.mean(
+        prior_sq / target_variance(prior_target, prior_mask, cfg.com_variance_floor), -1),
+        prior_mask)
+    com_post = jnp.mean(post_sq)
+    com_prior = masked_mean(jnp.mean(prior_sq, axis=-1), prior_mask)
     cloning = -jnp.mean(policy_from_feature(params, feat).log_prob(batch.expert_action))
     dyn, rep, kl = balanced_kl(stats.post_logp, stats.prior_logp, cfg.free_bits)
     mass, inertia = physical_params(params)
@@ -179,6 +197,8 @@ def model_loss(
         "model/cloning_nll": cloning,
         "model/com_post_mse": com_post,
         "model/com_prior_mse": com_prior,
+        "model/com_post_fvu": post_fvu,
+        "model/com_prior_fvu": prior_fvu,
         "model/kl": jnp.mean(kl),
         "model/kl_dyn": jnp.mean(dyn),
         "model/kl_rep": jnp.mean(rep),
@@ -187,8 +207,9 @@ def model_loss(
         "model/mass": mass,
         "model/inertia": jnp.mean(inertia),
     }
-    loss = (cfg.cloning_scale * cloning + cfg.com_post_scale * com_post
-            + cfg.com_prior_scale * com_prior)
+    com_terms = (post_fvu, prior_fvu) if cfg.com_loss_normalized else (com_post, com_prior)
+    loss = (cfg.cloning_scale * cloning + cfg.com_post_scale * com_terms[0]
+            + cfg.com_prior_scale * com_terms[1])
 
     if cfg.objective is Objective.VARIATIONAL:
         reward_nll = -jnp.mean(
