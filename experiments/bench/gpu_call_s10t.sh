@@ -10,8 +10,8 @@
 # at most 16 folder levels and the bundle's orbax weights sit deeper: session 26 lost them)
 # and nvidia-smi's memory at the end. Unpack with `tar xf policy.tar` (gives policy/).
 # CALL_S: the seconds this command may run (default 575). TRAIN_FLAGS: extra viploco-train
-# flags (session 26's A/B arm: "--model.x-stop-gradient --model.estimator-zero-init
-# --model.estimator-nominal-bias"). BENCH_FIRST: robots whose flat-ground env row (4096 envs,
+# flags (the recommended x options, sessions 26-27: "--model.x-stop-gradient --model.estimator-zero-init
+# --model.estimator-nominal-bias --model.com-loss-normalized"). BENCH_FIRST: robots whose flat-ground env row (4096 envs,
 # `viploco-bench env`, at most 120 s each: Cassie's compile outlasted 50 s in session 26) runs before the training, on the same
 # card and inside CALL_S (session 27: "cassie", the row issue 2 still lacks); the rows come
 # back in $OUT/results.tar.
