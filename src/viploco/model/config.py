@@ -91,8 +91,8 @@ class InternalModelConfig:
     """Weight of the prior CoM MSE ||x_{t+1} - d^x(h, x_t)||^2."""
     com_loss_normalized: bool = False
     """Divide each entry's squared CoM error by that entry's target variance over the
-    batch (without gradient; floor ``com_variance_floor``) in both CoM terms, so each of
-    the 36 entries weighs the same: a constant estimate scores 1 per entry. Off (the plain
+    batch (without gradient; floor ``com_variance_floor``) in both CoM terms, so every
+    entry weighs the same: a constant estimate scores 1 per entry. Off (the plain
     MSE of Eq. 2): the joint velocities (~6 rad^2/s^2) outweigh the height (~0.01 m^2)
     ~600 to 1. The normalised errors are logged either way (``model/com_post_fvu``,
     ``model/com_prior_fvu``: fraction of variance unexplained)."""
