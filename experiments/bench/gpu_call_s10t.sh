@@ -10,11 +10,12 @@
 # at most 16 folder levels and the bundle's orbax weights sit deeper: session 26 lost them)
 # and nvidia-smi's memory at the end. Unpack with `tar xf policy.tar` (gives policy/).
 # CALL_S: the seconds this command may run (default 575). TRAIN_FLAGS: extra viploco-train
-# flags (the recommended x options, sessions 26-27: "--model.x-stop-gradient --model.estimator-zero-init
-# --model.estimator-nominal-bias --model.com-loss-normalized"). BENCH_FIRST: robots whose flat-ground env row (4096 envs,
-# `viploco-bench env`, at most 120 s each: Cassie's compile outlasted 50 s in session 26) runs before the training, on the same
-# card and inside CALL_S (session 27: "cassie", the row issue 2 still lacks); the rows come
-# back in $OUT/results.tar.
+# flags (the recommended x options, sessions 26-27: "--model.x-stop-gradient
+# --model.estimator-zero-init --model.estimator-nominal-bias --model.com-loss-normalized").
+# BENCH_FIRST: robots whose flat-ground env row (4096 envs, `viploco-bench env`, at most
+# 120 s each: Cassie's compile outlasted 50 s in session 26) runs before the training, on
+# the same card and inside CALL_S (session 27: "cassie", the row issue 2 still lacks); the
+# rows come back in $OUT/results.tar.
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
 CALL_S=${CALL_S:-575}

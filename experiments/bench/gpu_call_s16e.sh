@@ -14,9 +14,7 @@ set -u
 source experiments/bench/gpu_setup.sh || exit 1
 CALL_S=${CALL_S:-575}
 START=$SECONDS
-P=/tmp/run_go1/policy
-if [ -d $P ]; then CK="--checkpoint $P"; echo "=== policy: $P (this machine's run)"
-else CK=""; echo "=== policy: the built-in Go1 policy ($P is missing)"; fi
+go1_policy
 E="python3 -m viploco.cli.eval --robot go1 --preset paper --episodes 20 $CK"
 # Both arms on the same levels first: session 26 ran MPPI first and the call ended before
 # the no-planner arm's first row, which left the paper's comparison unmeasured. The

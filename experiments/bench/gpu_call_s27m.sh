@@ -8,8 +8,8 @@
 # Cell keys are fold_in(seed, type, level), so two calls (LEVELS=0-4, LEVELS=5-9) on one
 # policy make the protocol's levels 0-9 exactly.
 # Policy: /tmp/run_go1/policy when this machine trained it; else POLICY_TAR (a carried
-# policy.tar from gpu_call_s10t.sh, unpacked to /tmp/run_go1); else the built-in one. The
-# log says which.
+# policy.tar from gpu_call_s10t.sh, unpacked to /tmp/run_go1); else the built-in one
+# (`go1_policy` in gpu_setup.sh; the log says which).
 # Run as: CALL_S=540 timeout 550 bash experiments/bench/gpu_call_s27m.sh 2>&1 | tee $OUT/log.txt
 # (carry .whl, and POLICY_TAR's file when the machine may be a fresh one). Fetch
 # $OUT/results.tar and $OUT/log.txt.
@@ -18,13 +18,7 @@ source experiments/bench/gpu_setup.sh || exit 1
 CALL_S=${CALL_S:-575}
 LEVELS=${LEVELS:-0-4}
 START=$SECONDS
-P=/tmp/run_go1/policy
-if [ ! -d $P ] && [ -f "${POLICY_TAR:-}" ]; then
-  mkdir -p /tmp/run_go1 && tar xf "$POLICY_TAR" -C /tmp/run_go1
-  echo "=== unpacked $POLICY_TAR"
-fi
-if [ -d $P ]; then CK="--checkpoint $P"; echo "=== policy: $P"
-else CK=""; echo "=== policy: the built-in Go1 policy ($P is missing)"; fi
+go1_policy
 E="python3 -m viploco.cli.eval --robot go1 --preset paper --episodes 20 $CK"
 TAG=${LEVELS/-/_}
 LEFT=$((CALL_S - (SECONDS - START) - 20))

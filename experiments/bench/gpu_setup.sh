@@ -44,6 +44,18 @@ keep_eval() { [ -d "$1" ] && tar rf $OUT/results.tar --exclude="trace_*_L[1-9].n
 # mppi_levels SECONDS: the levels 0-k that a 600-robot MPPI evaluation of the paper protocol
 # finishes in that time (0-4 ~400 s, 0-2 ~280 s, 0-1 ~200 s, 0 ~150 s)
 mppi_levels() { if [ $1 -ge 400 ]; then echo 0-4; elif [ $1 -ge 280 ]; then echo 0-2; elif [ $1 -ge 200 ]; then echo 0-1; else echo 0; fi; }
+# go1_policy: sets CK to the viploco-eval option for the Go1 policy that gpu_call_s10t.sh
+# trained on this warm machine (/tmp/run_go1/policy), unpacking POLICY_TAR (a carried
+# policy.tar of that script) there first when the folder is missing; CK is empty (the
+# built-in policy) when neither exists. The log says which.
+go1_policy() {
+  local P=/tmp/run_go1/policy
+  if [ ! -d $P ] && [ -f "${POLICY_TAR:-}" ]; then
+    mkdir -p /tmp/run_go1 && tar xf "$POLICY_TAR" -C /tmp/run_go1 && echo "=== unpacked $POLICY_TAR"
+  fi
+  if [ -d $P ]; then CK="--checkpoint $P"; echo "=== policy: $P"
+  else CK=""; echo "=== policy: the built-in Go1 policy ($P is missing)"; fi
+}
 # CUDA graphs for whole while loops (the planner's H-step and N-iteration scans run on the
 # device without a host round trip per iteration); used by the planner's command-buffer rows
 CMDBUF="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL --xla_gpu_graph_min_graph_size=1"
