@@ -75,6 +75,8 @@ def test_builtin_go1_bundle_loads_and_is_compact():
     leaves = jax.tree.leaves(bundle.model_params) + jax.tree.leaves(bundle.ac_params)
     assert leaves and all(np.all(np.isfinite(np.asarray(x))) for x in leaves)
     assert all(x.dtype != jnp.int8 for x in leaves)  # expanded on load
-    # trained before the model's heading frame (2026-12-18): evaluated the way it was trained
+    # the 2026-12-23 H200 bundle: the current model frame and the README's four x options
     model_cfg = trainer.cfg.model
-    assert model_cfg.heading_frame is False and model_cfg.networks_read_anchored is True
+    assert model_cfg.heading_frame is True and model_cfg.networks_read_anchored is False
+    assert model_cfg.x_stop_gradient and model_cfg.estimator_zero_init
+    assert model_cfg.estimator_nominal_bias and model_cfg.com_loss_normalized
