@@ -34,6 +34,7 @@ from viploco.training.rundir import (
     ResumeMismatchError,
     RunDirError,
     atomic_open,
+    atomic_write_json,
     atomic_write_text,
     config_diff,
     flatten_config,
@@ -534,6 +535,9 @@ def test_atomic_open_replaces_whole_or_keeps_the_old_file(tmp_path):
     atomic_write_text(tmp_path / "a.txt", "x\r\ny\n\u00e9")
     assert (tmp_path / "a.txt").read_bytes() == "x\r\ny\n\u00e9".encode()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "trace.npz"]
+    # JSON: indented, a final newline, NaN kept (metric rows may hold it)
+    atomic_write_json(tmp_path / "b.json", {"a": [1, float("nan")]})
+    assert (tmp_path / "b.json").read_text() == '{\n  "a": [\n    1,\n    NaN\n  ]\n}\n'
 
 
 def test_atomic_open_gives_the_usual_file_mode(tmp_path):

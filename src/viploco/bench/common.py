@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import platform
 import time
 from collections.abc import Callable, Sequence
@@ -13,7 +12,7 @@ from typing import Any
 
 import jax
 
-from viploco.training.rundir import atomic_write_text
+from viploco.training.rundir import atomic_write_json
 
 
 def device_name() -> str:
@@ -67,7 +66,7 @@ def write_json(rows: Sequence[dict[str, Any]], out: Path | None, meta: dict[str,
     if out is None:
         return
     out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out, json.dumps({"meta": meta, "rows": list(rows)}, indent=2))
+    atomic_write_json(out, {"meta": meta, "rows": list(rows)})
     print(f"wrote {out}")
 
 

@@ -140,7 +140,7 @@ def run(args: CompareArgs) -> tuple[Path, list[str]]:
     """Compare, write the outputs; returns (output folder, per-terrain summary lines)."""
     from viploco.evaluation import compare, stats
     from viploco.evaluation.evaluate import csv_text, read_metadata, read_results
-    from viploco.training.rundir import atomic_write_text
+    from viploco.training.rundir import atomic_write_json, atomic_write_text
 
     if len(args.arms) < 2:
         raise UsageError(f"give at least two arms to compare, got {len(args.arms)}")
@@ -181,8 +181,7 @@ def run(args: CompareArgs) -> tuple[Path, list[str]]:
            "baseline": labels[base_i],
            "arms": {lb: [str(p) for p in s.paths] for lb, s in zip(labels, specs)},
            "setting_differences": differ, "rows": flat}
-    atomic_write_text(out / "comparison.json",
-                      json.dumps(doc, indent=2, allow_nan=True) + "\n")
+    atomic_write_json(out / "comparison.json", doc)
     atomic_write_text(out / "comparison.csv", csv_text(flat))
     pct = f"{100 * args.confidence:g} %"
     seeds_md = compare.seeds_markdown(

@@ -75,7 +75,7 @@ from viploco.evaluation.stats import successes, wilson
 from viploco.terrain.tiles import Terrain, TerrainConfig, generate
 from viploco.terrain.types import NUM_LEVELS, TerrainType
 from viploco.training.distributed import ENV_AXIS, make_mesh
-from viploco.training.rundir import atomic_open, atomic_write_text
+from viploco.training.rundir import atomic_open, atomic_write_json, atomic_write_text
 
 RESULTS_FORMAT = "viploco-eval-results/1"
 """``format`` tag of results.json."""
@@ -965,7 +965,7 @@ def write_results(rows: Sequence[dict[str, Any]], out_dir: Path,
     rows = [_plain(dict(r)) for r in rows]
     doc = {"format": RESULTS_FORMAT, "metadata": _plain(dict(metadata or {})), "rows": rows}
     json_path, csv_path = out / "results.json", out / "results.csv"
-    atomic_write_text(json_path, json.dumps(doc, indent=2, allow_nan=True) + "\n")
+    atomic_write_json(json_path, doc)
     atomic_write_text(csv_path, csv_text(rows))
     return json_path, csv_path
 

@@ -28,7 +28,7 @@ from viploco import model as im
 from viploco.training.checkpoint import Checkpointer
 from viploco.training.config import ExperimentConfig, config_from_dict, config_to_dict
 from viploco.training.networks import ActorCriticParams
-from viploco.training.rundir import atomic_write_text
+from viploco.training.rundir import atomic_write_json
 
 BUNDLE_MARKER = "policy_bundle.json"
 BUNDLE_FORMAT = "viploco-policy/2"
@@ -121,11 +121,9 @@ def export_policy(trainer: Any, ts: Any, out_dir: Path | str) -> Path:
         ck.save(int(ts.iteration), small, {"robot": trainer.cfg.robot,
                                            "iteration": int(ts.iteration)})
     # atomic: a re-export into an existing bundle killed mid-write keeps the old, readable files
-    atomic_write_text(out / "config.json",
-                      json.dumps({"experiment": config_to_dict(trainer.cfg)}, indent=2))
-    atomic_write_text(out / BUNDLE_MARKER, json.dumps({"format": BUNDLE_FORMAT,
-                                                       "robot": trainer.cfg.robot,
-                                                       "iteration": int(ts.iteration)}))
+    atomic_write_json(out / "config.json", {"experiment": config_to_dict(trainer.cfg)})
+    atomic_write_json(out / BUNDLE_MARKER, {"format": BUNDLE_FORMAT, "robot": trainer.cfg.robot,
+                                            "iteration": int(ts.iteration)})
     return out
 
 

@@ -180,6 +180,13 @@ def atomic_write_text(path: Path, text: str) -> None:
         f.write(text.encode("utf-8"))
 
 
+def atomic_write_json(path: Path, obj: Any) -> None:
+    """Write ``obj`` as indented JSON plus a final newline to ``path`` atomically
+    (:func:`atomic_write_text`). NaN/Inf are written as JSON's ``NaN``/``Infinity`` (Python's
+    reader takes them back), since metric rows may hold them."""
+    atomic_write_text(path, json.dumps(obj, indent=2, allow_nan=True) + "\n")
+
+
 def load_config(run_dir: Path) -> dict[str, Any]:
     """The config saved in ``run_dir/config.json``."""
     path = Path(run_dir) / CONFIG_NAME
@@ -222,7 +229,7 @@ def prepare_run_dir(out: Path, config_dict: Mapping[str, Any], resume: bool,
                 "Fix: pass --resume to continue that run, or choose another --out."
             )
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / CONFIG_NAME, json.dumps(new, indent=2) + "\n")
+        atomic_write_json(out / CONFIG_NAME, new)
         return out
 
     if not out.is_dir():
@@ -238,6 +245,6 @@ def prepare_run_dir(out: Path, config_dict: Mapping[str, Any], resume: bool,
         k = 1
         while (out / f"config.resume-{k}.json").exists():
             k += 1
-        atomic_write_text(out / f"config.resume-{k}.json", json.dumps(old, indent=2) + "\n")
-        atomic_write_text(out / CONFIG_NAME, json.dumps(new, indent=2) + "\n")
+        atomic_write_json(out / f"config.resume-{k}.json", old)
+        atomic_write_json(out / CONFIG_NAME, new)
     return out
