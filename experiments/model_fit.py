@@ -15,7 +15,7 @@ planner's x_0 at each model step against the state then, for the entries a trace
 
     python experiments/model_fit.py --checkpoint <bundle or run> [--envs 64]
         [--model-steps 60] [--terrain slope] [--out fit.json]
-    python experiments/model_fit.py --traces <eval dir>/traces [--out fit.json]
+    python experiments/model_fit.py --traces <eval dir>/traces [--k-max 8] [--out fit.json]
     python experiments/model_fit.py --plot fit.png label=fit_a.json label=fit_b.json ...
 """
 
@@ -112,10 +112,13 @@ def table(post_x: np.ndarray, target: np.ndarray,
     return rows
 
 
-def trace_pairs(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(pred, actual) (K, 3 + nj) from one eval trace: the planner's x_0 (its posterior x)
-    at each of the K model steps with a prediction, and the state at that step, over the
-    entries a trace holds: base height [m], roll, pitch [rad], joint positions [rad]."""
+def trace_pairs(path: Path, k: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(pred, actual) (K, 3 + nj) from one eval trace: the planner's x_k (k = 0: its
+    posterior x; k > 0: the x its final plan predicts k model steps ahead) at each of the K
+    model steps with a prediction whose target step lies inside the episode, and the state
+    at that target step, over the entries a trace holds: base height [m], roll, pitch [rad],
+    joint positions [rad]. For k > 0 the robot acted on the next plans, not on this one, so
+    the error holds the replanning's changes as well as the model's."""
     from viploco.env.physics import quat_to_rpy
     from viploco.evaluation.evaluate import load_trace
 
@@ -123,26 +126,32 @@ def trace_pairs(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if tr.predicted_com is None:
         raise ValueError(f"{path} has no predictions (an evaluation with --planner none); "
                          "pass the traces of a --planner mppi evaluation")
+    if not 0 <= k < tr.predicted_com.shape[1]:
+        raise ValueError(f"k = {k} is outside the trace's 0..{tr.predicted_com.shape[1] - 1} "
+                         "predicted steps")
     made = np.arange(0, tr.predicted_com.shape[0], tr.prediction_stride)
+    made = made[made + k * tr.prediction_stride < tr.qpos.shape[0]]
     nj = (tr.predicted_com.shape[-1] - 12) // 2
-    q = tr.qpos[made]
+    q = tr.qpos[made + k * tr.prediction_stride]
     rpy = np.asarray(jax.vmap(quat_to_rpy)(jnp.asarray(q[:, 3:7])))
     actual = np.concatenate([q[:, 2:3], rpy[:, 0:2], q[:, 7:7 + nj]], axis=-1)
-    x0 = tr.predicted_com[made, 0]
+    x0 = tr.predicted_com[made, k]
     pred = np.concatenate([x0[:, 2:3], x0[:, 3:5], x0[:, 12:12 + nj]], axis=-1)
     return pred, actual
 
 
-def trace_table(paths: list[Path]) -> list[dict[str, float | str]]:
-    """:func:`table`'s rows for the entries of :func:`trace_pairs`, over every trace."""
-    pairs = [trace_pairs(p) for p in paths]
+def trace_table(paths: list[Path], k: int = 0) -> list[dict[str, float | str]]:
+    """:func:`table`'s rows for the entries of :func:`trace_pairs` (k steps ahead), over
+    every trace; each row also names its k."""
+    pairs = [trace_pairs(p, k) for p in paths]
     pred = np.concatenate([p for p, _ in pairs])[:, None]
     actual = np.concatenate([a for _, a in pairs])[:, None]
     nj = pred.shape[-1] - 3
     rows = []
     for name, idx in (("base height z [m]", [0]), ("roll, pitch [rad]", [1, 2]),
                       ("joint pos [rad]", list(range(3, 3 + nj)))):
-        rows.extend(table(pred[..., idx], actual[..., idx], [(name, list(range(len(idx))))]))
+        rows.extend({**r, "k": k} for r in table(pred[..., idx], actual[..., idx],
+                                                   [(name, list(range(len(idx))))]))
     return rows
 
 
@@ -192,12 +201,12 @@ def plot_fits(out_png: Path, labelled: list[tuple[str, Path]]) -> Path:
 
 def write_json(path: Path | None, obj: dict) -> None:
     """Write ``obj`` to ``path`` atomically (folders made as needed); None: nothing."""
-    from viploco.training.rundir import atomic_write_text
+    from viploco.training.rundir import atomic_write_json
 
     if path is None:
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, json.dumps(obj, indent=2) + "\n")
+    atomic_write_json(path, obj)
     print(f"wrote {path}")
 
 
@@ -213,6 +222,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--traces", type=Path, default=None,
                     help="read an MPPI evaluation's trace folder instead of rolling out")
+    ap.add_argument("--k-max", type=int, default=0,
+                    help="with --traces: also the plan's predictions 1..K model steps ahead")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--plot", type=Path, default=None,
                     help="draw the JSONs given as label=path arguments into this PNG")
@@ -230,9 +241,12 @@ def main(argv: list[str] | None = None) -> int:
         if not paths:
             raise SystemExit(f"no trace_*_L0.npz in {args.traces}; pass the traces/ folder of "
                              "a viploco-eval --planner mppi run")
-        rows = trace_table(paths)
-        print_table(f"planner x_0 against the state, {len(paths)} level-0 traces in "
-                    f"{args.traces}", rows)
+        rows = []
+        for k in range(args.k_max + 1):
+            rows_k = trace_table(paths, k)
+            print_table(f"planner x_{k} against the state {k} model steps later, "
+                        f"{len(paths)} level-0 traces in {args.traces}", rows_k)
+            rows.extend(rows_k)
         write_json(args.out, {"traces": [str(p) for p in paths], "argv": sys.argv,
                               "rows": rows})
         return 0

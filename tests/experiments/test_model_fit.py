@@ -71,6 +71,19 @@ def test_trace_mode_pairs_x0_with_the_state_at_each_model_step(tmp_path):
     assert rows["base height z [m]"]["rmse"] == pytest.approx(math.sqrt(0.04 / 2), rel=1e-5)
     assert rows["roll, pitch [rad]"]["rmse"] == pytest.approx(0.0, abs=1e-6)
     assert rows["joint pos [rad]"]["rmse"] == pytest.approx(math.sqrt(0.01 / 24), rel=1e-5)
+    # k = 1: the prediction made at step 0 for one model step on, against the state at step
+    # 5; the one made at step 5 would land at step 10, past the trace's end, so it is dropped
+    pred[0, 1, 2] = 0.1
+    save_trace(EpisodeTrace(qpos=qpos, predicted_com=pred, terrain=_terrain(), dt=0.02,
+                            prediction_stride=stride, success=True, terminated=False), path)
+    p1, a1 = model_fit.trace_pairs(path, k=1)
+    assert p1.shape == (1, 3 + nj)
+    np.testing.assert_allclose([p1[0, 0], a1[0, 0]], [0.1, 0.4])
+    rows1 = model_fit.trace_table([path], k=1)
+    assert {r["k"] for r in rows1} == {1}
+    assert rows1[0]["rmse"] == pytest.approx(0.3, rel=1e-5)
+    with pytest.raises(ValueError, match="outside"):
+        model_fit.trace_pairs(path, k=9)
 
 
 def test_trace_mode_refuses_a_trace_without_predictions(tmp_path):

@@ -1,4 +1,4 @@
-"""Explicit Euler rigid-body prior, hand-derived values."""
+"""Explicit (and semi-implicit) Euler rigid-body prior, hand-derived values."""
 
 from __future__ import annotations
 
@@ -19,13 +19,14 @@ def state(pos=(0.0, 0.0, 0.3), rpy=(0.0, 0.0, 0.0), vel=(0.0, 0.0, 0.0), omega=(
     return jnp.asarray(pos + rpy + vel + omega + q + qd, dtype=jnp.float32)
 
 
-_jit_step = jax.jit(rigid_body_step, static_argnames=("dt",))  # one compile for all tests
+_jit_step = jax.jit(rigid_body_step, static_argnames=("dt", "semi_implicit"))  # one per mode
 
 
 def step(x, force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0), dqd=(0.0,) * NJ, mass=ONE,
-         inertia=UNIT_I):
+         inertia=UNIT_I, semi_implicit=False):
     f32 = lambda v: jnp.asarray(v, jnp.float32)
-    return _jit_step(x, f32(force), f32(torque), f32(dqd), f32(mass), f32(inertia), dt=DT)
+    return _jit_step(x, f32(force), f32(torque), f32(dqd), f32(mass), f32(inertia), dt=DT,
+                     semi_implicit=semi_implicit)
 
 
 def test_zero_velocity_zero_force_keeps_position_and_free_falls() -> None:
@@ -90,6 +91,27 @@ def test_joints() -> None:
     _, _, _, _, q, qd = split_com_state(x1)
     np.testing.assert_allclose(q, [0.1 + DT, -0.2 - 2 * DT, 0.3 + 0.5 * DT], rtol=1e-6)
     np.testing.assert_allclose(qd, [1.1, -1.8, 0.0], atol=1e-6)
+
+
+def test_semi_implicit_positions_integrate_the_new_velocities() -> None:
+    x0 = state(vel=(0.5, 0.0, 0.0), omega=(0.0, 0.0, 0.5), qd=(1.0, -2.0, 0.5))
+    force, torque, dqd = (2.0, 0.0, -GRAVITY[2]), (0.0, 0.0, 1.0), (0.1, 0.2, -0.5)
+    x1 = step(x0, force=force, torque=torque, dqd=dqd, semi_implicit=True)
+    pos, rpy, vel, omega, q, qd = split_com_state(x1)
+    # velocities as in the explicit step: v' = v + dt (F/m + g), w' = w + dt tau / I
+    np.testing.assert_allclose(vel, [0.5 + 2.0 * DT, 0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(omega, [0.0, 0.0, 0.5 + DT], atol=1e-6)
+    np.testing.assert_allclose(qd, [1.1, -1.8, 0.0], atol=1e-6)
+    # positions from the new velocities: 0.7 m/s, 0.6 rad/s, (1.1, -1.8, 0) rad/s
+    np.testing.assert_allclose(pos, [0.7 * DT, 0.0, 0.3], atol=1e-6)
+    np.testing.assert_allclose(rpy, [0.0, 0.0, 0.6 * DT], atol=1e-6)
+    np.testing.assert_allclose(q, [0.1 + 1.1 * DT, -0.2 - 1.8 * DT, 0.3], atol=1e-6)
+    # the explicit step of the same inputs moves the positions by the old velocities
+    pos_e, rpy_e, vel_e, _, q_e, _ = split_com_state(step(x0, force=force, torque=torque, dqd=dqd))
+    np.testing.assert_allclose(pos_e, [0.5 * DT, 0.0, 0.3], atol=1e-6)
+    np.testing.assert_allclose(rpy_e, [0.0, 0.0, 0.5 * DT], atol=1e-6)
+    np.testing.assert_allclose(q_e, [0.1 + DT, -0.2 - 2 * DT, 0.3 + 0.5 * DT], atol=1e-6)
+    np.testing.assert_allclose(vel_e, vel, atol=1e-7)
 
 
 def test_batched_under_vmap_and_jit() -> None:

@@ -110,3 +110,29 @@ def test_normalized_com_loss_is_the_logged_fvu(params, batch):
                           compiler_options=FAST_COMPILE)(params)
         assert float(loss) == pytest.approx(float(m[metric]), rel=1e-6)
         assert float(m["model/com_post_fvu"]) != pytest.approx(float(m["model/com_post_mse"]))
+
+
+def test_semi_implicit_prior_moves_the_joints_by_the_new_joint_velocity(params):
+    """``prior_semi_implicit``: the same parameters and inputs give the same velocities,
+    and joint angles moved by dt times the *updated* joint velocity (explicit: the old)."""
+    from viploco.model.networks import InternalModel
+    from viploco.model.rigid_body import split_com_state
+
+    flat = _flat(params.variables)
+    flat[("dynamics_out", "bias")] = jnp.full_like(flat[("dynamics_out", "bias")], 0.5)
+    variables = flax.traverse_util.unflatten_dict(flat)
+    h = jax.random.normal(jax.random.PRNGKey(4), (2, CFG.deter))
+    x_prev = jax.random.normal(jax.random.PRNGKey(5), (2, DIMS.com))
+
+    def prior(cfg):
+        return InternalModel(cfg, DIMS).apply({"params": variables}, h, x_prev,
+                                              method=InternalModel.dynamics_x)
+
+    explicit = split_com_state(prior(CFG))
+    semi = split_com_state(prior(dataclasses.replace(CFG, prior_semi_implicit=True)))
+    q0, qd0 = split_com_state(x_prev)[4:]
+    for i in (2, 3, 5):  # lin vel, ang vel, joint vel: the same update
+        np.testing.assert_allclose(semi[i], explicit[i], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(explicit[4], q0 + CFG.dt * qd0, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(semi[4], q0 + CFG.dt * semi[5], rtol=1e-5, atol=1e-6)
+    assert float(jnp.abs(semi[5] - qd0).max()) > 0.1  # the bias changed the joint velocity

@@ -123,12 +123,20 @@ class InternalModelConfig:
     dt: float = 0.1
     """Model step [s] used by the explicit Euler rigid-body prior (10 Hz; the
     public code integrates with 0.2 s, a bug)."""
+    prior_semi_implicit: bool = False
+    """The prior's positions (base position, roll-pitch-yaw, joint angles) integrate the
+    velocities *after* the network's force, torque and joint-velocity change (semi-implicit
+    Euler), so the network reaches every entry of x_{t+1}. Off (the explicit Euler of the
+    method): they integrate x_t's velocities, which no network output can correct; over
+    the 0.1 s step a gait's joint speeds (~3 rad/s) move the joints by ~0.3 rad, and the
+    prior's one-step x was worse than a constant (``model/com_prior_fvu`` 2.1, NOTES
+    session 28)."""
     heading_frame: bool = True
     """Express x in the anchor's heading frame (``viploco.model.state``): the posterior has
     yaw 0 and its base velocity rotated by -yaw, the prior carries the yaw change and the
     displacement in the anchor's heading. False: world-frame yaw and base velocity, which
     egocentric observations cannot identify where the yaw is free (flat tiles); kept only
-    for bundles trained before 2026-12-18 (the built-in Go1 policy)."""
+    for bundles trained before 2026-12-18 (the built-in Go1 policy until 2026-12-23)."""
     use_depth: bool = True
     """False: a blind internal model (PIP-Loco's setting, method_numbers: "VIP-Loco without
     depth"): the embedding is the proprio encoder's alone and there is no depth decoder;

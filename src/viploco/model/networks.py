@@ -234,14 +234,15 @@ class InternalModel(nn.Module):
         return nn.softplus(self.mass_raw), nn.softplus(self.inertia_raw)
 
     def dynamics_x(self, h: Array, x_prev: Array) -> Array:
-        """d^x(h, x): one Euler step of x_prev with network force/torque/joint-velocity change."""
+        """d^x(h, x): one Euler step of x_prev with network force/torque/joint-velocity change
+        (semi-implicit with ``cfg.prior_semi_implicit``)."""
         seen = symlog(self._network_view(x_prev))
         out = self.dynamics_out(self.dynamics_net(jnp.concatenate([h, seen], -1)))
         mass, inertia = self.physical()
         if self.cfg.x_stop_gradient:
             x_prev = jax.lax.stop_gradient(x_prev)
         return rigid_body_step(x_prev, out[..., 0:3], out[..., 3:6], out[..., 6:], mass,
-                               inertia, self.cfg.dt)
+                               inertia, self.cfg.dt, semi_implicit=self.cfg.prior_semi_implicit)
 
     # --- decoder and heads ----------------------------------------------------
     def _network_view(self, x: Array) -> Array:

@@ -1,4 +1,4 @@
-"""Rigid-body prior d^x: one explicit Euler step of the kinodynamic CoM state.
+"""Rigid-body prior d^x: one explicit (or semi-implicit) Euler step of the kinodynamic CoM state.
 
 State layout (dx = 12 + 2 nj): pos (3) [m], rpy (3) [rad], lin vel (3) [m/s], ang vel
 (3, body) [rad/s], q (nj) [rad], q̇ (nj) [rad/s]; position, yaw and linear velocity in the
@@ -14,6 +14,11 @@ change dq̇ [rad/s], mass m [kg] and diagonal inertia I [kg m^2] (body frame):
     omega' = omega + dt * I^-1 (tau - omega x (I omega))
     q'     = q + dt * q̇
     q̇'     = q̇ + dq̇
+
+Semi-implicit (symplectic) Euler, ``semi_implicit=True``: the velocities are updated first
+and the positions integrate the *new* ones (pos' = pos + dt v', rpy' = rpy + dt E(rpy)^-1
+omega', q' = q + dt q̇'), so the network's force, torque and joint-velocity change reach every
+entry of the next state. In the explicit step they cannot move pos', rpy' or q' at all.
 """
 
 from __future__ import annotations
@@ -63,8 +68,9 @@ def rigid_body_step(
     inertia: jax.Array,
     dt: float,
     gravity: tuple[float, float, float] = GRAVITY,
+    semi_implicit: bool = False,
 ) -> jax.Array:
-    """One explicit Euler step (module docstring).
+    """One explicit (default) or semi-implicit Euler step (module docstring).
 
     Args:
       x: (..., dx) kinodynamic state.
@@ -75,18 +81,16 @@ def rigid_body_step(
       inertia: (3,) diagonal body inertia [kg m^2], > 0.
       dt: step [s].
       gravity: world-frame gravity [m/s^2].
+      semi_implicit: positions integrate the updated velocities instead of the old ones.
     Returns:
       (..., dx) next state.
     """
     pos, rpy, vel, omega, q, qd = split_com_state(x)
     g = jnp.asarray(gravity, dtype=x.dtype)
     gyro = jnp.cross(omega, inertia * omega)
-    new = (
-        pos + dt * vel,
-        rpy + dt * euler_rates(rpy, omega),
-        vel + dt * (force / mass + g),
-        omega + dt * (torque - gyro) / inertia,
-        q + dt * qd,
-        qd + qd_change,
-    )
+    vel_new = vel + dt * (force / mass + g)
+    omega_new = omega + dt * (torque - gyro) / inertia
+    qd_new = qd + qd_change
+    v, w, jv = (vel_new, omega_new, qd_new) if semi_implicit else (vel, omega, qd)
+    new = (pos + dt * v, rpy + dt * euler_rates(rpy, w), vel_new, omega_new, q + dt * jv, qd_new)
     return jnp.concatenate(new, axis=-1)
