@@ -10,6 +10,7 @@
 # Policy: /tmp/run_go1/policy when this machine trained it; else POLICY_TAR (a carried
 # policy.tar from gpu_call_s10t.sh, unpacked to /tmp/run_go1); else the built-in one
 # (`go1_policy` in gpu_setup.sh; the log says which).
+# EVAL_FLAGS: extra viploco-eval flags for both arms (e.g. "--mppi.no-use-constraints").
 # Run as: CALL_S=540 timeout 550 bash experiments/bench/gpu_call_s27m.sh 2>&1 | tee $OUT/log.txt
 # (carry .whl, and POLICY_TAR's file when the machine may be a fresh one). Fetch
 # $OUT/results.tar and $OUT/log.txt.
@@ -19,7 +20,7 @@ CALL_S=${CALL_S:-575}
 LEVELS=${LEVELS:-0-4}
 START=$SECONDS
 go1_policy
-E="python3 -m viploco.cli.eval --robot go1 --preset paper --episodes 20 $CK"
+E="python3 -m viploco.cli.eval --robot go1 --preset paper --episodes 20 $CK ${EVAL_FLAGS:-}"
 TAG=${LEVELS/-/_}
 LEFT=$((CALL_S - (SECONDS - START) - 20))
 run $LEFT $E --planner mppi --levels $LEVELS --out /tmp/ev_mppi_L$TAG
