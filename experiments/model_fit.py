@@ -43,8 +43,10 @@ def groups(dx: int) -> list[tuple[str, list[int]]]:
 
 
 def rollout(trainer, bundle, key: jax.Array, model_steps: int, terrain_type: int | None):
-    """(post_x, target) (K, B, dx) over ``model_steps`` model steps (the anchored entries
-    are 0 in both, as in the loss)."""
+    """(post_x, target, states): the posterior x and its target (K, B, dx) over
+    ``model_steps`` model steps (the anchored entries are 0 in both, as in the loss), and the
+    posterior model states themselves (a ``ModelState`` of (K, B, ...) arrays, the planner's
+    y_0 at each step)."""
     from viploco import model as im
     from viploco.model.frames import com_targets
     from viploco.training.networks import actor_dist
@@ -57,7 +59,8 @@ def rollout(trainer, bundle, key: jax.Array, model_steps: int, terrain_type: int
     else:
         from viploco.evaluation.evaluate import cell_tiles
         k_tiles, k_eps = jax.random.split(k_env)
-        tiles = cell_tiles(terrain_type, 0, jax.random.split(k_tiles, B), cfg.tiles)
+        # the env's own tile geometry (the robot's, as the evaluator uses it)
+        tiles = cell_tiles(terrain_type, 0, jax.random.split(k_tiles, B), e.terrain.cfg.tiles)
         env_state = jax.jit(jax.vmap(e.reset_with_terrain))(jax.random.split(k_eps, B), tiles)
     mp, ac, norm = bundle.model_params, bundle.ac_params, bundle.normalizer
     step_env = jax.vmap(e.step, in_axes=(0, 0, None))
@@ -68,7 +71,7 @@ def rollout(trainer, bundle, key: jax.Array, model_steps: int, terrain_type: int
         o = env_state.obs
         X, y = im.imagine_augment(mp, y, prev_a, o.proprio, o.depth, first, None, k)
         feat = trainer.model_feature(y, X)
-        rec = (y.x, o.com_state, first)
+        rec = (y.x, o.com_state, first, y)
         a0 = jnp.zeros((B, trainer.num_actions))
         nxt_first = jnp.zeros((B,), bool)
         for j in range(decim):
@@ -92,7 +95,8 @@ def rollout(trainer, bundle, key: jax.Array, model_steps: int, terrain_type: int
     first = np.stack([r[2] for r in recs])
     post_target, _, _ = com_targets(jnp.asarray(com), jnp.asarray(first),
                                     cfg.model.heading_frame, trainer.model_dims.unbounded_joints)
-    return post_x, np.asarray(post_target)
+    states = jax.tree.map(lambda *a: np.stack(a), *[r[3] for r in recs])
+    return post_x, np.asarray(post_target), states
 
 
 def table(post_x: np.ndarray, target: np.ndarray,
@@ -268,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     out = {"checkpoint": str(ckpt), "iteration": bundle.iteration, "envs": args.envs,
            "model_steps": args.model_steps, "terrain": args.terrain or "curriculum mix",
            "seed": args.seed, "argv": sys.argv, "device": str(jax.devices()[0]), "arms": {}}
-    post_x, target = rollout(trainer, bundle, key, args.model_steps, ttype)
+    post_x, target, _ = rollout(trainer, bundle, key, args.model_steps, ttype)
     rows = table(post_x, target)
     # the training metric model/com_post_mse: the mean over every entry of x (the anchored
     # ones are 0 in both) and every step, here on the rollout's own data

@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 
 from viploco.planning.constraints import (
+    VIOLATION_TERMS,
     ConstraintConfig,
     StateLayout,
     constraint_violation,
     make_limits,
     rpy_to_matrix,
+    violation_terms,
 )
 
 NJ = 2
@@ -91,3 +93,18 @@ def test_rpy_matrix_is_zyx():
 def test_wrong_x_size_is_explained():
     with pytest.raises(ValueError, match="StateLayout"):
         constraint_violation(jnp.zeros(10), jnp.zeros(3), _limits())
+
+
+def test_violation_terms_by_hand_and_their_sum():
+    lim = _limits()
+    # joint 0 at 1.25 (0.25 over), joint 0 speed 12 (2 over), v_y 1.5 (0.5 over),
+    # w_z -1.25 (0.25 over), actions (0.75, -0.5, -1.0): 0.25 + 0.5 outside
+    x = _x(q=(1.25, 7.0), qd=(12.0, 0.0), v=(0.0, 1.5, 0.0), w=(0.0, 0.0, -1.25))
+    a = jnp.array([0.75, -0.5, -1.0])
+    terms = violation_terms(x, a, lim)
+    assert tuple(terms) == VIOLATION_TERMS
+    want = {"joint_pos": 0.25, "joint_vel": 2.0, "lin_vel": 0.5, "ang_vel": 0.25,
+            "action": 0.75}
+    for name, value in want.items():
+        assert float(terms[name]) == pytest.approx(value, abs=1e-6), name
+    assert float(constraint_violation(x, a, lim)) == pytest.approx(3.75, abs=1e-5)

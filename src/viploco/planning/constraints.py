@@ -170,11 +170,16 @@ def _hinge(v: jax.Array) -> jax.Array:
     return jnp.sum(jnp.maximum(v, 0.0))
 
 
-def constraint_violation(
+VIOLATION_TERMS: tuple[str, ...] = ("joint_pos", "joint_vel", "lin_vel", "ang_vel", "action")
+"""Names of :func:`violation_terms`' entries, in the order they are summed."""
+
+
+def violation_terms(
     x: jax.Array, action: jax.Array, limits: ConstraintLimits,
     layout: StateLayout | None = None,
-) -> jax.Array:
-    """Sum of hinge violations of one (x, action) pair; () >= 0, 0 iff feasible.
+) -> dict[str, jax.Array]:
+    """The hinge violations of one (x, action) pair per kind of bound
+    (:data:`VIOLATION_TERMS`), each () >= 0; :func:`constraint_violation` is their sum.
 
     Args:
       x: (dx,) kinodynamic state laid out as ``layout`` says.
@@ -193,9 +198,23 @@ def constraint_violation(
     if layout.lin_vel_in_world:
         v = rpy_to_matrix(sl(layout.rpy)).T @ v
     w = sl(layout.ang_vel)
-    total = (_hinge(limits.q_low - q) + _hinge(q - limits.q_high)
-             + _hinge(jnp.abs(qd) - limits.qd_max)
-             + _hinge(jnp.abs(v) - limits.lin_vel_max)
-             + _hinge(jnp.abs(w) - limits.ang_vel_max)
-             + _hinge(limits.action_low - action) + _hinge(action - limits.action_high))
+    return {
+        "joint_pos": _hinge(limits.q_low - q) + _hinge(q - limits.q_high),
+        "joint_vel": _hinge(jnp.abs(qd) - limits.qd_max),
+        "lin_vel": _hinge(jnp.abs(v) - limits.lin_vel_max),
+        "ang_vel": _hinge(jnp.abs(w) - limits.ang_vel_max),
+        "action": _hinge(limits.action_low - action) + _hinge(action - limits.action_high),
+    }
+
+
+def constraint_violation(
+    x: jax.Array, action: jax.Array, limits: ConstraintLimits,
+    layout: StateLayout | None = None,
+) -> jax.Array:
+    """Sum of hinge violations of one (x, action) pair; () >= 0, 0 iff feasible
+    (the sum of :func:`violation_terms`; arguments as there)."""
+    terms = violation_terms(x, action, limits, layout)
+    total = terms[VIOLATION_TERMS[0]]
+    for name in VIOLATION_TERMS[1:]:
+        total = total + terms[name]
     return total
