@@ -214,7 +214,4 @@ def constraint_violation(
     """Sum of hinge violations of one (x, action) pair; () >= 0, 0 iff feasible
     (the sum of :func:`violation_terms`; arguments as there)."""
     terms = violation_terms(x, action, limits, layout)
-    total = terms[VIOLATION_TERMS[0]]
-    for name in VIOLATION_TERMS[1:]:
-        total = total + terms[name]
-    return total
+    return sum(terms[name] for name in VIOLATION_TERMS)
