@@ -39,6 +39,7 @@ from viploco.planning.mppi import (
     policy_rollouts,
     select_elites,
     shift_plan,
+    trust_region,
     warm_start,
 )
 
@@ -274,6 +275,45 @@ def test_no_samples_reduces_to_policy_mean():
     np.testing.assert_allclose(action, 0.25 * TARGET, rtol=1e-6)
 
 
+def test_trust_region_hand_values():
+    ref, a = jnp.array([0.0, 0.0]), jnp.array([3.0, 4.0])          # offset norm 5
+    tr = jax.jit(trust_region, static_argnames="cfg")
+    out, norm, gated = tr(a, ref, jnp.float32(1.0), jnp.float32(1.0), cfg=MPPIConfig())
+    np.testing.assert_array_equal(out, a)                             # off: the plan's action
+    assert float(norm) == pytest.approx(5.0) and not bool(gated)
+    out, _, _ = tr(a, ref, 1.0, 1.0, cfg=MPPIConfig(max_correction=1.0))
+    np.testing.assert_allclose(out, [0.6, 0.8], rtol=1e-6)          # scaled onto the ball
+    out, _, _ = tr(a, ref, 1.0, 1.0, cfg=MPPIConfig(max_correction=10.0))
+    np.testing.assert_allclose(out, a, rtol=1e-6)                    # inside: unchanged
+    out, _, _ = tr(a, ref + 1.0, 1.0, 1.0, cfg=MPPIConfig(max_correction=0.0))
+    np.testing.assert_array_equal(out, ref + 1.0)                     # r = 0: the policy's
+    gate = MPPIConfig(min_relative_gain=0.1)
+    # R_π = -2: a 10 % gain needs R >= -1.8
+    out, _, gated = tr(a, ref, jnp.float32(-1.9), jnp.float32(-2.0), cfg=gate)
+    assert bool(gated)
+    np.testing.assert_array_equal(out, ref)
+    out, _, gated = tr(a, ref, jnp.float32(-1.7), jnp.float32(-2.0), cfg=gate)
+    assert not bool(gated)
+    np.testing.assert_allclose(out, a, rtol=1e-6)
+    with pytest.raises(ValueError, match="max_correction"):
+        MPPIConfig(max_correction=-1.0)
+    with pytest.raises(ValueError, match="min_relative_gain"):
+        MPPIConfig(min_relative_gain=-0.5)
+
+
+def test_trust_region_in_the_planner_bounds_the_offset_and_keeps_the_search(free_plan):
+    action, state, info = free_plan
+    ref = np.asarray(info["policy_mean_first"])
+    assert float(info["correction_norm"]) > 0.3                      # the search moved far
+    bounded = _plan(cfg=dataclasses.replace(CFG, max_correction=0.1))
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(bounded[0]) - ref), 0.1, rtol=1e-4)
+    np.testing.assert_allclose(bounded[1].mean, state.mean, rtol=1e-6)  # same plan kept
+    # an unreachable gain gates the offset: the policy's first action is applied
+    gated = _plan(cfg=dataclasses.replace(CFG, min_relative_gain=1e6))
+    assert bool(gated[2]["gated"])
+    np.testing.assert_allclose(gated[0], ref, rtol=1e-6)
+
+
 def test_plan_uses_shifted_previous_plan():
     # α = 1 and β = 1: the mean never moves from μ_0 = shift(prev) with the policy-mean tail.
     # (also runs the latent-expectation option through the whole planner)
@@ -393,7 +433,8 @@ def _reference_plan(params, plan_state, y0, key, model, limits, cfg):
         elite_violation_per_iter=stats["elite_v"],
         policy_return_mean=fixed_r[:cfg.policy_samples].mean(),
         policy_return_max=fixed_r[:cfg.policy_samples].max(), std_first=sd[0],
-        policy_mean_first=mu_rl[0])
+        policy_mean_first=mu_rl[0], correction_norm=jnp.linalg.norm(action - mu_rl[0]),
+        gated=jnp.array(False))
     return action, PlanState(mean=mu, std=sd, has_prev=jnp.array(True)), info
 
 

@@ -54,6 +54,19 @@ call :func:`plan` with ``shift_steps = 0`` on the policy steps that do not advan
 (pure refinement of the same problem with fresh keys) and ``shift_steps = 1`` on those that
 do.
 
+Trust region
+------------
+The search optimises the model's predicted return, and a model whose multi-step predictions
+are poor rewards moves that only look good inside it: on the built-in Go1 policy the paper's
+planner moved the first action by 0.52 (L2) from the policy's for a predicted gain of ~1 %,
+and lowered the success rate (experiments/bench/NOTES.md, session 28). Two optional bounds
+on the applied action a = μ_RL[0] + s · (a_0 − μ_RL[0]), s in [0, 1], leave the search itself
+unchanged: ``max_correction`` caps the offset's L2 norm (s = min(1, r / |a_0 − μ_RL[0]|)),
+and ``min_relative_gain`` drops it (s = 0) unless the applied sequence's predicted return
+beats the policy trajectories' mean return R_π by at least that fraction of |R_π|. Both off
+by default (the paper has neither); with either at its limit (r = 0, or an unreachable
+gain) the controller is the policy. The plan state keeps the unscaled plan.
+
 Latency
 -------
 One control step at the paper's settings is ~224 GFLOP (XLA's cost analysis,
@@ -258,6 +271,14 @@ class MPPIConfig:
     matmul_precision: Annotated[MatmulPrecision, tyro.conf.EnumChoicesFromValues] = (
         MatmulPrecision.DEFAULT)
     """Precision of every matrix product inside :func:`plan` (see "Latency")."""
+    max_correction: float | None = None
+    """Trust region on the applied action: the L2 norm of its offset from the policy's first
+    action μ_RL[0] is scaled down to at most this (action units; None: no bound, 0: the
+    policy's action). See "Trust region"."""
+    min_relative_gain: float = 0.0
+    """Gate on the applied action: the offset from μ_RL[0] is applied only when the applied
+    sequence's predicted return beats the policy trajectories' mean return by at least this
+    fraction of its magnitude (0: always applied). See "Trust region"."""
 
     def __post_init__(self) -> None:
         if isinstance(self.matmul_precision, str):
@@ -288,6 +309,12 @@ class MPPIConfig:
             raise ValueError(f"MPPIConfig.init_std_floor must be >= 0, got {self.init_std_floor}.")
         if self.temperature < 0 or self.infeasible_temperature < 0:
             raise ValueError("MPPIConfig temperatures must be >= 0.")
+        if self.max_correction is not None and not self.max_correction >= 0.0:
+            raise ValueError(f"MPPIConfig.max_correction must be None or >= 0, got "
+                             f"{self.max_correction}.")
+        if not self.min_relative_gain >= 0.0:
+            raise ValueError(f"MPPIConfig.min_relative_gain must be >= 0, got "
+                             f"{self.min_relative_gain}.")
         if self.discount is not None and not 0.0 < self.discount <= 1.0:
             raise ValueError(f"MPPIConfig.discount must be None or in (0, 1], got "
                              f"{self.discount}.")
@@ -349,6 +376,36 @@ def warm_start(plan_state: PlanState, mu_rl: jax.Array, sigma_rl: jax.Array,
     mu0 = jnp.where(plan_state.has_prev, a * mu_prev + (1.0 - a) * mu_rl, mu_rl)
     sd0 = jnp.where(plan_state.has_prev, a * sd_prev + (1.0 - a) * sigma_rl, sigma_rl)
     return mu0, jnp.clip(jnp.maximum(sd0, cfg.init_std_floor), cfg.std_min, cfg.std_max)
+
+
+def trust_region(action: jax.Array, reference: jax.Array, applied_return: jax.Array,
+                 policy_return: jax.Array,
+                 cfg: MPPIConfig) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Bound the planner's offset from the policy (module docstring, "Trust region").
+
+    Args:
+      action: (na,) the plan's first action.
+      reference: (na,) μ_RL[0], the policy trajectories' mean first action.
+      applied_return: () predicted return of the sequence ``action`` starts.
+      policy_return: () mean predicted return of the policy trajectories.
+    Returns:
+      the applied action (na,) = reference + s · (action − reference) with s in [0, 1];
+      the offset's L2 norm () before scaling; ``gated`` () bool, True when
+      ``min_relative_gain`` dropped the offset (s = 0).
+    """
+    offset = action - reference
+    norm = jnp.sqrt(jnp.sum(offset ** 2))
+    scale = jnp.float32(1.0)
+    if cfg.max_correction is not None:
+        scale = jnp.minimum(1.0, cfg.max_correction / jnp.maximum(norm, 1e-12))
+    gated = jnp.array(False)
+    if cfg.min_relative_gain > 0.0:
+        needed = cfg.min_relative_gain * jnp.abs(policy_return)
+        gated = ~(applied_return - policy_return >= needed)
+        scale = jnp.where(gated, 0.0, scale)
+    if cfg.max_correction is None and cfg.min_relative_gain == 0.0:
+        return action, norm, gated               # exactly the plan's action
+    return reference + scale * offset, norm, gated
 
 
 def _deb_better(r_a, v_a, f_a, r_b, v_b, f_b) -> jax.Array:
@@ -558,7 +615,9 @@ def plan(params: Params, plan_state: PlanState, y0: ModelState, key: jax.Array,
         ``plan_return``, ``plan_violation``, ``plan_feasible`` of the final mean,
         ``used_fallback`` (the applied action came from the best candidate instead),
         ``applied_return`` / ``applied_violation`` of the sequence whose first action is
-        applied (the final mean's, or the fallback candidate's),
+        applied (the final mean's, or the fallback candidate's; before the trust region),
+        ``correction_norm`` (L2 norm of that first action's offset from μ_RL[0], before the
+        trust region) and ``gated`` (the offset was dropped by ``min_relative_gain``),
         ``num_feasible`` / ``feasible_fraction`` among the last iteration's candidates,
         ``any_feasible`` (some candidate of the call was feasible),
         ``return_mean`` / ``return_max`` over the last iteration's candidates,
@@ -676,10 +735,14 @@ def _plan(params: Params, plan_state: PlanState, y0: ModelState, key: jax.Array,
     else:
         use_best = jnp.array(False)
     action = jnp.where(use_best, best_a[0], mu[0])
+    applied_r = jnp.where(use_best, best_r, plan_r)
+    action, corr_norm, gated = trust_region(action, mu_rl[0], applied_r,
+                                            fixed_r[:cfg.policy_samples].mean(), cfg)
     any_feas = plan_f | _feasible(best_v, cfg)  # best = Deb-best of every candidate seen
     info = dict(
         plan_x=plan_x, plan_return=plan_r, plan_violation=plan_v, plan_feasible=plan_f,
-        used_fallback=use_best, applied_return=jnp.where(use_best, best_r, plan_r),
+        used_fallback=use_best, applied_return=applied_r, correction_norm=corr_norm,
+        gated=gated,
         applied_violation=jnp.where(use_best, best_v, plan_v), num_feasible=last["n_feas"],
         feasible_fraction=last["n_feas"] / last["n_cand"], any_feasible=any_feas,
         return_mean=last["r_mean"], return_max=last["r_max"], elite_return=last["elite_r"],
