@@ -78,8 +78,9 @@ class EvalArgs:
     first action minus the model policy's; see viploco.evaluation.policies) or 'direct' (the
     plan's first action itself, held for the 0.1 s model step)."""
     mppi: MPPIConfig = MPPIConfig()
-    """Planner settings. Left at these defaults, the smoke preset swaps in a small planner
-    (M 32, N 2, M_pi 4, K 8); any change here is used as given."""
+    """Planner settings. The smoke preset uses a small search (M 32, N 2, M_pi 4, K 8) unless
+    one of --mppi.num-samples, --mppi.iterations, --mppi.policy-samples, --mppi.num-elites is
+    given; the other planner options given apply on top of either."""
     video: bool = False
     """Also render one episode (env 0 of the first cell) to DIR/episode.mp4 (MuJoCo renderer;
     MUJOCO_GL=egl on GPU machines, MUJOCO_GL=osmesa on CPU with libosmesa6 installed)."""
@@ -169,6 +170,19 @@ def _figure_trace(rows: list[dict[str, Any]], trace_dir: Path) -> Path | None:
     return trace_dir / (climb or with_trace)[0]["trace"]
 
 
+SMOKE_PLANNER_SIZES = dict(num_samples=32, iterations=2, policy_samples=4, num_elites=8)
+"""The search sizes of ``--preset smoke`` (CPU minutes instead of the paper's M 500, N 6)."""
+
+
+def smoke_planner(mppi: MPPIConfig) -> MPPIConfig:
+    """``--preset smoke``'s planner: the smoke search sizes, unless the command line set any of
+    them; every other option given (constraints, trust region, ...) is kept."""
+    default = MPPIConfig()
+    if any(getattr(mppi, f) != getattr(default, f) for f in SMOKE_PLANNER_SIZES):
+        return mppi
+    return dataclasses.replace(mppi, **SMOKE_PLANNER_SIZES)
+
+
 def planner_discount(exp_cfg: Any, mppi: MPPIConfig) -> float:
     """γ per model step that the planner's return uses for this policy (see
     ``MPPIConfig.discount``)."""
@@ -196,9 +210,7 @@ def run(args: EvalArgs) -> Path:
     episodes = args.episodes if args.episodes is not None else (2 if smoke else 20)
     episode_s = args.episode_s if args.episode_s is not None else (
         SMOKE_EPISODE_S if smoke else PAPER_EPISODE_S)
-    mppi = args.mppi
-    if smoke and mppi == MPPIConfig():
-        mppi = MPPIConfig(num_samples=32, iterations=2, policy_samples=4, num_elites=8)
+    mppi = smoke_planner(args.mppi) if smoke else args.mppi
     ckpt = args.checkpoint if args.checkpoint is not None else default_checkpoint(args.robot)
     bundle, trainer = load_policy(ckpt, robot=args.robot)
     env_cfg = dataclasses.replace(bundle.cfg.env, episode_length_s=episode_s)
