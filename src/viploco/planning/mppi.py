@@ -736,8 +736,8 @@ def _plan(params: Params, plan_state: PlanState, y0: ModelState, key: jax.Array,
         use_best = jnp.array(False)
     action = jnp.where(use_best, best_a[0], mu[0])
     applied_r = jnp.where(use_best, best_r, plan_r)
-    action, corr_norm, gated = trust_region(action, mu_rl[0], applied_r,
-                                            fixed_r[:cfg.policy_samples].mean(), cfg)
+    policy_r = fixed_r[:cfg.policy_samples]
+    action, corr_norm, gated = trust_region(action, mu_rl[0], applied_r, policy_r.mean(), cfg)
     any_feas = plan_f | _feasible(best_v, cfg)  # best = Deb-best of every candidate seen
     info = dict(
         plan_x=plan_x, plan_return=plan_r, plan_violation=plan_v, plan_feasible=plan_f,
@@ -748,9 +748,8 @@ def _plan(params: Params, plan_state: PlanState, y0: ModelState, key: jax.Array,
         return_mean=last["r_mean"], return_max=last["r_max"], elite_return=last["elite_r"],
         elite_violation=last["elite_v"], num_feasible_per_iter=per_iter["n_feas"],
         elite_violation_per_iter=per_iter["elite_v"],
-        policy_return_mean=fixed_r[:cfg.policy_samples].mean(),
-        policy_return_max=fixed_r[:cfg.policy_samples].max(), std_first=sd[0],
-        policy_mean_first=mu_rl[0])
+        policy_return_mean=policy_r.mean(), policy_return_max=policy_r.max(),
+        std_first=sd[0], policy_mean_first=mu_rl[0])
     new_state = PlanState(mean=mu, std=sd, has_prev=jnp.array(True))
     return action, new_state, info
 
