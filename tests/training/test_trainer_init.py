@@ -57,3 +57,37 @@ def test_method_label_names_what_the_config_trains():
     assert method_label(dataclasses.replace(
         blind, model=dataclasses.replace(blind.model, objective=Objective.CONSISTENCY))
     ) == "pip-loco (consistency)"
+
+
+def test_trainers_of_one_traced_config_share_the_env_and_the_compiled_iteration():
+    """A second Trainer for a config that differs only in loop-only fields (how long, which
+    start key, when to log and save) reuses the first one's env, jitted reset and jitted
+    iteration (no second trace); any other difference gets its own."""
+    from viploco.training.config import LOOP_ONLY_TRAIN_FIELDS
+
+    cfg = smoke_preset("go1")
+    a = Trainer(cfg)
+    loop_only = dict(iterations=7, seed=3, log_every=5, checkpoint_every=2, keep_checkpoints=9)
+    assert set(loop_only) == set(LOOP_ONLY_TRAIN_FIELDS)
+    b = Trainer(dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, **loop_only)))
+    assert b.iteration is a.iteration and b.env is a.env and b._reset is a._reset
+    assert b.cfg.train.iterations == 7  # the trainer keeps its own config
+    traced = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, model_updates=3))
+    c = Trainer(traced)
+    assert c.iteration is not a.iteration and c.env is a.env
+    other_env = dataclasses.replace(cfg, tiles=dataclasses.replace(cfg.tiles, initial_level=1))
+    assert Trainer(other_env).env is not a.env
+    explicit = Trainer(cfg, env=a.env)  # an explicit env is never shared
+    assert explicit.iteration is not a.iteration and explicit._reset is not a._reset
+
+
+def test_the_traced_iteration_reads_no_loop_only_field():
+    """What makes the sharing above safe: the trainer never reads a loop-only field."""
+    import inspect
+
+    import viploco.training.trainer as trainer_mod
+    from viploco.training.config import LOOP_ONLY_TRAIN_FIELDS
+
+    src = inspect.getsource(trainer_mod)
+    for field in LOOP_ONLY_TRAIN_FIELDS:
+        assert f"train.{field}" not in src and f".{field})" not in src, field

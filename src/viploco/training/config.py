@@ -75,6 +75,13 @@ class TrainConfig:
                 "lower --train.model-batch or raise --envs")
 
 
+LOOP_ONLY_TRAIN_FIELDS = ("iterations", "seed", "log_every", "checkpoint_every",
+                          "keep_checkpoints")
+"""TrainConfig fields that only the Python loop of ``viploco-train`` reads (how long, which
+start key, when to log and save), never the traced iteration. Two configs that differ only
+in these trace the same iteration (``viploco.training.trainer`` shares it between them)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class ExperimentConfig:
     """A whole training run."""

@@ -17,10 +17,19 @@ ring buffer of the last ``model_buffer_len`` model steps per env, from which
 ``model_updates`` gradient steps are taken on ``model_batch`` sequences of
 ``model_seq_len`` steps (once the warm-up is over). Everything is one compiled function;
 Python only runs between iterations.
+
+Sharing. Trainers built in one process without an explicit env share the env and its
+jitted reset when their env configs are equal, and the jitted iteration when their traced
+configs are (the config with ``LOOP_ONLY_TRAIN_FIELDS`` at their defaults). A second run
+of a config (``--resume`` in a notebook, the test suite's smoke runs) then reuses the trace
+and the compiled program instead of tracing the env, the internal model and PPO again
+(~25 s of the smoke preset's ~30 s on a 2-core CPU). The iteration's trace reads only the
+config and objects built from it.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 from typing import Any
 
@@ -39,7 +48,7 @@ from viploco.terrain.curriculum import mean_level_per_type
 from viploco.terrain.types import TerrainType
 from viploco.training import him
 from viploco.training import normalization as rs
-from viploco.training.config import ExperimentConfig, ModelFeature
+from viploco.training.config import LOOP_ONLY_TRAIN_FIELDS, ExperimentConfig, ModelFeature
 from viploco.training.distributed import ENV_AXIS, make_mesh, replicated
 from viploco.training.networks import (
     ActorCriticParams,
@@ -119,13 +128,51 @@ def _dequantize(q: Array) -> Array:
     return q.astype(jnp.float32) / 255.0 - 0.5
 
 
+def traced_config(cfg: ExperimentConfig) -> ExperimentConfig:
+    """``cfg`` with the fields that only the Python loop reads (``LOOP_ONLY_TRAIN_FIELDS``) at
+    their defaults: configs with equal traced configs trace the same iteration."""
+    defaults = type(cfg.train)()
+    loop_only = {f: getattr(defaults, f) for f in LOOP_ONLY_TRAIN_FIELDS}
+    return dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, **loop_only))
+
+
+_SHARED_MAX = 4
+_shared_envs: collections.OrderedDict[tuple, tuple[LocomotionEnv, Any]] = (
+    collections.OrderedDict())
+"""(robot, terrain, env config, tile config) -> (env, jitted batched reset)."""
+_shared_iterations: collections.OrderedDict[ExperimentConfig, Any] = collections.OrderedDict()
+"""traced config -> jitted iteration. Both hold the most recent ``_SHARED_MAX`` entries (see
+the module docstring)."""
+
+
+def _shared(table: collections.OrderedDict, key: Any, build: Any) -> Any:
+    """``table[key]``, built by ``build()`` on a miss; the table keeps its ``_SHARED_MAX`` most
+    recently used entries."""
+    if key in table:
+        table.move_to_end(key)
+        return table[key]
+    table[key] = value = build()
+    while len(table) > _SHARED_MAX:
+        table.popitem(last=False)
+    return value
+
+
 class Trainer:
     """Builds the env, the networks and the jitted iteration for one experiment."""
 
     def __init__(self, cfg: ExperimentConfig, env: LocomotionEnv | None = None) -> None:
         self.cfg = cfg
-        self.env = env if env is not None else build_env(
-            cfg.robot, cfg.terrain, cfg=cfg.env, tile=cfg.tiles)
+        share = env is None
+        if share:
+            def new_env():
+                built = build_env(cfg.robot, cfg.terrain, cfg=cfg.env, tile=cfg.tiles)
+                return built, jax.jit(jax.vmap(built.reset))
+
+            env, self._reset = _shared(_shared_envs, (cfg.robot, cfg.terrain, cfg.env,
+                                                      cfg.tiles), new_env)
+        else:
+            self._reset = jax.jit(jax.vmap(env.reset))
+        self.env = env
         e = self.env
         self.decim = e.cfg.model_decimation
         T = cfg.ppo.steps_per_env
@@ -170,14 +217,16 @@ class Trainer:
         self.him_opt = (him.make_him_optimizer(cfg.networks.him, cfg.ppo.learning_rate)
                         if self.use_him else None)
         self.model_opt = im.make_optimizer(cfg.model) if self.use_model else None
-        self.iteration = jax.jit(self._iteration, donate_argnums=0)
+        new_iteration = lambda: jax.jit(self._iteration, donate_argnums=0)
+        self.iteration = (_shared(_shared_iterations, traced_config(cfg), new_iteration)
+                          if share else new_iteration())
 
     # ------------------------------------------------------------------ init
     def init(self, key: Array) -> TrainState:
         cfg, e = self.cfg, self.env
         B = cfg.train.num_envs
         k_env, k_ac, k_model, k_step, key = jax.random.split(key, 5)
-        env_state = jax.jit(jax.vmap(e.reset))(jax.random.split(k_env, B))
+        env_state = self._reset(jax.random.split(k_env, B))
         if cfg.train.random_initial_step:
             steps = jax.random.randint(k_step, (B,), 0, e.episode_steps, jnp.int32)
             env_state = env_state.replace(info=env_state.info.replace(step=steps))
