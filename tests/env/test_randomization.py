@@ -156,9 +156,14 @@ def test_pushes_set_the_base_xy_velocity_and_can_be_switched_off():
         r = RandomizationConfig(pushes=pushes, push_interval_s=0.02, push_velocity=0.0)
         env = LocomotionEnv(EnvConfig(randomization=r), spec)
         assert env.push_steps == 1
-        s = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 4))
-        s1 = jax.vmap(env.step, in_axes=(0, 0, None))(s, jnp.zeros((4, env.action_size)), False)
-        return np.asarray(s1.data.qvel[:, 0:2])
+
+        @jax.jit  # one compiled reset + step (run eagerly, op by op, it took ~30 s)
+        def run(keys):
+            s = jax.vmap(env.reset)(keys)
+            zero = jnp.zeros((4, env.action_size))
+            return jax.vmap(env.step, in_axes=(0, 0, None))(s, zero, False).data.qvel[:, 0:2]
+
+        return np.asarray(run(jax.random.split(jax.random.PRNGKey(0), 4)))
 
     np.testing.assert_array_equal(vxy_after(True), 0.0)
     free = vxy_after(False)
