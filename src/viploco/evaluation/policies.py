@@ -24,9 +24,10 @@ between, and a restart (``is_first``) for envs that were just reset.
   open-loop prior, not from the search. RESIDUAL scored 7.3 there (same success rate as the
   expert): with that early model (3.8 min of training) planning does not help yet, nor with
   the 7.6-minute H200 policy at the paper's settings (experiments/results/
-  gpu_h200_2026-12-23_s28). The paper applies the planned action directly at 40–50 Hz;
-  that needs the planner inside the 20 ms step (10.6 ms on the H100 today) and a planner
-  that reads the current proprioception.
+  gpu_h200_2026-12-23_s28; over levels 0–9, gpu_h200_2026-12-24_s30). The paper applies
+  the planned action directly at 40–50 Hz; that needs the planner inside the 20 ms step
+  (10.3 ms on the H100, 9.8 ms on the H200) and a planner that reads the current
+  proprioception.
 
 ``info['predicted_com']`` carries the plan's predicted kinodynamic states (H + 1, dx), for
 the Fig-5-style plot; they are seen from the model's anchor (``viploco.model.frames``: xy,
