@@ -67,7 +67,8 @@ def test_trainers_of_one_traced_config_share_the_env_and_the_compiled_iteration(
 
     cfg = smoke_preset("go1")
     a = Trainer(cfg)
-    loop_only = dict(iterations=7, seed=3, log_every=5, checkpoint_every=2, keep_checkpoints=9)
+    loop_only = {"iterations": 7, "seed": 3, "log_every": 5, "checkpoint_every": 2,
+                 "keep_checkpoints": 9}
     assert set(loop_only) == set(LOOP_ONLY_TRAIN_FIELDS)
     b = Trainer(dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, **loop_only)))
     assert b.iteration is a.iteration and b.env is a.env and b._reset is a._reset
