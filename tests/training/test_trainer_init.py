@@ -85,10 +85,11 @@ def test_trainers_of_one_traced_config_share_the_env_and_the_compiled_iteration(
 def test_the_traced_iteration_reads_no_loop_only_field():
     """What makes the sharing above safe: the trainer never reads a loop-only field."""
     import inspect
+    import re
 
     import viploco.training.trainer as trainer_mod
     from viploco.training.config import LOOP_ONLY_TRAIN_FIELDS
 
     src = inspect.getsource(trainer_mod)
-    for field in LOOP_ONLY_TRAIN_FIELDS:
-        assert f"train.{field}" not in src and f".{field})" not in src, field
+    for field in LOOP_ONLY_TRAIN_FIELDS:  # also through an alias (tc = cfg.train; tc.seed)
+        assert not re.search(rf"\.{field}\b", src), field

@@ -118,6 +118,14 @@ def method_label(cfg: ExperimentConfig) -> str:
     return f"{label} + him estimator" if him_estimator else label
 
 
+def traced_config(cfg: ExperimentConfig) -> ExperimentConfig:
+    """``cfg`` with the fields that only the Python loop reads (``LOOP_ONLY_TRAIN_FIELDS``) at
+    their defaults: configs with equal traced configs trace the same iteration."""
+    defaults = TrainConfig()
+    loop_only = {f: getattr(defaults, f) for f in LOOP_ONLY_TRAIN_FIELDS}
+    return dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, **loop_only))
+
+
 def smoke_preset(robot: str = "go1") -> ExperimentConfig:
     """Finishes on a 2-core CPU in a few minutes: tiny nets, 8 envs, 2 iterations."""
     return ExperimentConfig(

@@ -20,7 +20,7 @@ Python only runs between iterations.
 
 Sharing. Trainers built in one process without an explicit env share the env and its
 jitted reset when their env configs are equal, and the jitted iteration when their traced
-configs are (the config with ``LOOP_ONLY_TRAIN_FIELDS`` at their defaults). A second run
+configs are (``viploco.training.config.traced_config``). A second run
 of a config (``--resume`` in a notebook, the test suite's smoke runs) then reuses the trace
 and the compiled program instead of tracing the env, the internal model and PPO again
 (~25 s of the smoke preset's ~30 s on a 2-core CPU). The iteration's trace reads only the
@@ -48,7 +48,7 @@ from viploco.terrain.curriculum import mean_level_per_type
 from viploco.terrain.types import TerrainType
 from viploco.training import him
 from viploco.training import normalization as rs
-from viploco.training.config import LOOP_ONLY_TRAIN_FIELDS, ExperimentConfig, ModelFeature
+from viploco.training.config import ExperimentConfig, ModelFeature, traced_config
 from viploco.training.distributed import ENV_AXIS, make_mesh, replicated
 from viploco.training.networks import (
     ActorCriticParams,
@@ -126,14 +126,6 @@ def _quantize(depth: Array) -> Array:
 
 def _dequantize(q: Array) -> Array:
     return q.astype(jnp.float32) / 255.0 - 0.5
-
-
-def traced_config(cfg: ExperimentConfig) -> ExperimentConfig:
-    """``cfg`` with the fields that only the Python loop reads (``LOOP_ONLY_TRAIN_FIELDS``) at
-    their defaults: configs with equal traced configs trace the same iteration."""
-    defaults = type(cfg.train)()
-    loop_only = {f: getattr(defaults, f) for f in LOOP_ONLY_TRAIN_FIELDS}
-    return dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, **loop_only))
 
 
 _SHARED_MAX = 4
