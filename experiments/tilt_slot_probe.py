@@ -17,6 +17,12 @@ import json
 from pathlib import Path
 
 
+def probe_tiles(tiles, width: float):
+    """``tiles`` (a TileTerrainConfig) with the tilt slot's base width set to ``width`` [m]."""
+    return dataclasses.replace(tiles, tiles=dataclasses.replace(tiles.tiles,
+                                                                tilt_slot_base=width))
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", type=Path, default=None,
@@ -43,8 +49,7 @@ def main(argv: list[str] | None = None) -> None:
         env_cfg.physics, collide_penalty_bodies=True, collide_termination_bodies=True))
     rows = []
     for width in args.widths:
-        tiles = dataclasses.replace(bundle.cfg.tiles, tiles=dataclasses.replace(
-            bundle.cfg.tiles.tiles, tilt_slot_base=width))
+        tiles = probe_tiles(bundle.cfg.tiles, width)
         cfg = EvalConfig(terrains=(TerrainType.TILT,), levels=(0,), episodes=args.episodes,
                          seed=args.seed, env=env_cfg, tiles=tiles)
         (row,) = evaluate("go1", "built-in", "none",
