@@ -7,6 +7,7 @@ tile at level 0 with the slot's base width changed (the fact sheet's Go1 slot is
 the success rate (with its Wilson 95 % interval), the mean return and the mean distance.
 
     python experiments/tilt_slot_probe.py --widths 0.32 0.42 0.6 --episodes 8 --out DIR
+    python experiments/tilt_slot_probe.py --widths 0.32 --centerline-lookahead 1.0 --out DIR
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--episodes", type=int, default=8)
     ap.add_argument("--episode-s", type=float, default=15.0,
                     help="episode length [s] (viploco-eval's smoke preset: 15 s)")
+    ap.add_argument("--centerline-lookahead", type=float, default=None,
+                    help="heading mode steers back to the centre line within this many "
+                         "metres (EnvConfig.centerline_lookahead; default: off, heading 0)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
@@ -44,7 +48,8 @@ def main(argv: list[str] | None = None) -> None:
 
     ckpt = args.checkpoint if args.checkpoint is not None else default_checkpoint("go1")
     bundle, trainer = load_policy(ckpt, robot="go1")
-    env_cfg = dataclasses.replace(bundle.cfg.env, episode_length_s=args.episode_s)
+    env_cfg = dataclasses.replace(bundle.cfg.env, episode_length_s=args.episode_s,
+                                  centerline_lookahead=args.centerline_lookahead)
     env_cfg = dataclasses.replace(env_cfg, physics=dataclasses.replace(
         env_cfg.physics, collide_penalty_bodies=True, collide_termination_bodies=True))
     rows = []
@@ -54,7 +59,7 @@ def main(argv: list[str] | None = None) -> None:
                          seed=args.seed, env=env_cfg, tiles=tiles)
         (row,) = evaluate("go1", "built-in", "none",
                           lambda env: make_controller(bundle, trainer, "none"), cfg)
-        row = {"slot_base_m": width, **row}
+        row = {"slot_base_m": width, "centerline_lookahead_m": args.centerline_lookahead, **row}
         rows.append(row)
         print(f"slot {width:.2f} m: success {row['success_rate']:.2f} "
               f"[{row['success_ci95_low']:.2f}, {row['success_ci95_high']:.2f}], return "

@@ -212,3 +212,17 @@ def test_lag_termination_waits_out_its_grace_after_a_reset_or_resample():
     s1 = jax.jit(jax.vmap(env.step, in_axes=(0, 0, None)))(
         s, jnp.zeros((3, env.action_size)), False)
     assert np.asarray(s1.terminated).tolist() == [False, True, False]
+
+
+def test_heading_target_steers_back_to_the_centre_line_only_when_asked():
+    """Heading mode's target heading: 0 by default (the fact sheet); with a lookahead L the
+    heading that points from a lateral offset y back to y = 0 within L: -atan(y / L)."""
+    from viploco.env.core import heading_target
+
+    assert heading_target(jnp.float32(0.3), None) == 0.0
+    np.testing.assert_allclose(heading_target(jnp.float32(0.1), 1.0), -np.arctan(0.1),
+                               rtol=1e-6)
+    np.testing.assert_allclose(heading_target(jnp.float32(-0.5), 0.5), np.pi / 4, rtol=1e-6)
+    assert heading_target(jnp.float32(0.0), 2.0) == 0.0
+    with pytest.raises(ValueError, match="centerline_lookahead must be > 0"):
+        EnvConfig(centerline_lookahead=0.0)

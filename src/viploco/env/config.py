@@ -124,6 +124,11 @@ class EnvConfig:
     fixed_command: tuple[float, float] | None = None
     """(vx [m/s], yaw rate [rad/s]) used instead of sampled commands (evaluation uses vx 0.6);
     on heading-mode tiles the yaw rate still steers towards heading 0."""
+    centerline_lookahead: float | None = None
+    """None (the fact sheet): heading mode steers the yaw rate towards heading 0. A length L
+    [m]: towards the tile's centre line y = 0 instead, target heading -atan(y / L) from the
+    base's lateral offset y, so a robot that has drifted sideways is steered back (the tilt
+    slot leaves Go1 +-1.8 cm). Off by default; not in the paper."""
     ang_vel_scale: float = 0.25
     dof_vel_scale: float = 0.05
     contact_force_scale: float = 0.005
@@ -140,6 +145,9 @@ class EnvConfig:
             raise ValueError("EnvConfig.episode_length_s must be > 0")
         if self.termination.lag_grace_s < 0:
             raise ValueError("EnvConfig.termination.lag_grace_s must be >= 0 [s]")
+        if self.centerline_lookahead is not None and not self.centerline_lookahead > 0:
+            raise ValueError("EnvConfig.centerline_lookahead must be > 0 [m] or None, got "
+                             f"{self.centerline_lookahead!r}")
 
     @property
     def episode_steps(self) -> int:

@@ -64,6 +64,13 @@ class _Consts:
     foot_home_offset: jax.Array
 
 
+def heading_target(y: jax.Array, lookahead: float | None) -> jax.Array | float:
+    """Heading [rad] that heading mode steers towards: 0, or with a ``lookahead`` L [m] the
+    heading that leads from lateral offset ``y`` [m] back to the centre line y = 0 within L
+    (-atan(y / L); ``EnvConfig.centerline_lookahead``)."""
+    return 0.0 if lookahead is None else -jnp.arctan2(y, lookahead)
+
+
 class LocomotionEnv:
     """MJX locomotion env for one robot (see module docstring)."""
 
@@ -252,12 +259,14 @@ class LocomotionEnv:
         first_contact = (info.feet_air_time > 0) & contact_filt
         air_time = info.feet_air_time + self.dt
 
-        # --- command (heading mode: yaw rate from heading error to 0)
+        # --- command (heading mode: yaw rate from the heading error to 0, or to the heading
+        # that leads back to the centre line y = 0 with cfg.centerline_lookahead)
         cs = s.commands
         step_no = info.step + 1
         resample = (step_no % self.resample_steps) == 0
         command = jnp.where(resample, self._sample_command(u_cmd, info.heading_mode), info.command)
-        yaw_cmd = jnp.clip(cs.heading_gain * ph.wrap_angle(0.0 - heading), cs.yaw_rate[0],
+        target = heading_target(qpos[1], cfg.centerline_lookahead)
+        yaw_cmd = jnp.clip(cs.heading_gain * ph.wrap_angle(target - heading), cs.yaw_rate[0],
                            cs.yaw_rate[1])
         command = command.at[2].set(jnp.where(info.heading_mode, yaw_cmd, command[2]))
 
