@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
 
-    from viploco.cli.eval import default_checkpoint
+    from viploco.cli.eval import default_checkpoint, eval_env_config
     from viploco.evaluation.evaluate import EvalConfig, evaluate
     from viploco.evaluation.policies import make_controller
     from viploco.terrain.types import TerrainType
@@ -48,10 +48,8 @@ def main(argv: list[str] | None = None) -> None:
 
     ckpt = args.checkpoint if args.checkpoint is not None else default_checkpoint("go1")
     bundle, trainer = load_policy(ckpt, robot="go1")
-    env_cfg = dataclasses.replace(bundle.cfg.env, episode_length_s=args.episode_s,
+    env_cfg = dataclasses.replace(eval_env_config(bundle.cfg.env, args.episode_s),
                                   centerline_lookahead=args.centerline_lookahead)
-    env_cfg = dataclasses.replace(env_cfg, physics=dataclasses.replace(
-        env_cfg.physics, collide_penalty_bodies=True, collide_termination_bodies=True))
     rows = []
     for width in args.widths:
         tiles = probe_tiles(bundle.cfg.tiles, width)

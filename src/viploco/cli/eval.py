@@ -192,6 +192,21 @@ def planner_discount(exp_cfg: Any, mppi: MPPIConfig) -> float:
     return return_discount(mppi, planner_model(exp_cfg))
 
 
+def eval_env_config(env_cfg: Any, episode_s: float, *, pushes: bool = True,
+                    full_contacts: bool = True) -> Any:
+    """The training env config ``env_cfg`` (an EnvConfig) as the evaluation runs it: episodes
+    of ``episode_s`` [s], pushes on or off (the rest of the randomisation kept), and with
+    ``full_contacts`` every body colliding in the solver."""
+    env_cfg = dataclasses.replace(env_cfg, episode_length_s=episode_s)
+    if not pushes:
+        env_cfg = dataclasses.replace(env_cfg, randomization=dataclasses.replace(
+            env_cfg.randomization, pushes=False))
+    if full_contacts:
+        env_cfg = dataclasses.replace(env_cfg, physics=dataclasses.replace(
+            env_cfg.physics, collide_penalty_bodies=True, collide_termination_bodies=True))
+    return env_cfg
+
+
 def run(args: EvalArgs) -> Path:
     from viploco.evaluation.evaluate import (
         DEFAULT_TERRAINS,
@@ -213,13 +228,8 @@ def run(args: EvalArgs) -> Path:
     mppi = smoke_planner(args.mppi) if smoke else args.mppi
     ckpt = args.checkpoint if args.checkpoint is not None else default_checkpoint(args.robot)
     bundle, trainer = load_policy(ckpt, robot=args.robot)
-    env_cfg = dataclasses.replace(bundle.cfg.env, episode_length_s=episode_s)
-    if not args.pushes:
-        env_cfg = dataclasses.replace(env_cfg, randomization=dataclasses.replace(
-            env_cfg.randomization, pushes=False))
-    if args.full_contacts:
-        env_cfg = dataclasses.replace(env_cfg, physics=dataclasses.replace(
-            env_cfg.physics, collide_penalty_bodies=True, collide_termination_bodies=True))
+    env_cfg = eval_env_config(bundle.cfg.env, episode_s, pushes=args.pushes,
+                              full_contacts=args.full_contacts)
     cfg = EvalConfig(terrains=terrains, levels=levels, episodes=episodes, seed=args.seed,
                      env=env_cfg, tiles=bundle.cfg.tiles, batch_cells=args.batch_cells)
     # the paper's protocol in full, or a variation of it (fewer episodes, levels, ...)

@@ -123,7 +123,8 @@ class EnvConfig:
     """Policy steps per internal-model step (depth refresh at 50 / 5 = 10 Hz)."""
     fixed_command: tuple[float, float] | None = None
     """(vx [m/s], yaw rate [rad/s]) used instead of sampled commands (evaluation uses vx 0.6);
-    on heading-mode tiles the yaw rate still steers towards heading 0."""
+    on heading-mode tiles the yaw rate still steers towards the heading target (heading 0,
+    or the centre line with ``centerline_lookahead``)."""
     centerline_lookahead: float | None = None
     """None (the fact sheet): heading mode steers the yaw rate towards heading 0. A length L
     [m]: towards the tile's centre line y = 0 instead, target heading -atan(y / L) from the
