@@ -28,10 +28,14 @@ prints a table.
 from __future__ import annotations
 
 import argparse
+import collections
 import dataclasses
 import os
+import re
+import shutil
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -40,7 +44,17 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from planner_profile import hlo_census
+from planner_profile import (
+    _COMP,
+    _KERNEL,
+    _TRIP,
+    _WHILE,
+    _trace_events,
+    busy_us,
+    device_kernels,
+    device_threads,
+    hlo_census,
+)
 
 from viploco import model as im
 from viploco.bench.common import (
@@ -136,7 +150,101 @@ def chain_bodies(census: dict[str, Any], t_len: int) -> list[dict[str, int]]:
     return [lp["kernels_in_body"] for lp in census["while_loops"] if lp["trip_count"] == t_len]
 
 
-def measure(variant: str, params, opt_state, batch, repeats: int) -> dict[str, Any]:
+_INSTR = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=")
+
+
+def chain_kernel_names(text: str, t_len: int) -> tuple[set[str], set[str]]:
+    """(chain, every): names of the kernel-launching instructions inside the while bodies
+    that run ``t_len`` times (the forward and backward chains) and the computations they
+    call (e.g. command buffers), and of all kernel-launching instructions of the module. XLA
+    names a fusion's kernel after its instruction ("." written "_"), so these are the
+    trace's kernel names;
+    library kernels (cuBLAS, cuDNN, CUTLASS GEMMs and convolutions) keep their own names and
+    are in neither set."""
+    comps: dict[str, list[str]] = {}
+    cur = None
+    for line in text.splitlines():
+        m = _COMP.match(line)
+        if m and not line.startswith(" "):
+            cur = m.group(1)
+            comps[cur] = []
+            continue
+        if cur is not None:
+            if line.startswith("}"):
+                cur = None
+            else:
+                comps[cur].append(line)
+
+    def kernels(c: str) -> set[str]:
+        # the kernel is named after the instruction, with "." as "_" (fusion.3 -> fusion_3)
+        return {m.group(1).replace(".", "_") for ln in comps.get(c, ())
+                if _KERNEL.search(ln) and (m := _INSTR.match(ln))}
+
+    todo = [w.group(1) for lines in comps.values() for ln in lines
+            if (w := _WHILE.search(ln)) and (t := _TRIP.search(ln))
+            and int(t.group(1)) == t_len]
+    chain: set[str] = set()
+    seen: set[str] = set()
+    while todo:
+        c = todo.pop()
+        if c in seen:
+            continue
+        seen.add(c)
+        chain |= kernels(c)
+        for ln in comps.get(c, ()):
+            todo.extend(re.findall(r"(?:to_apply|calls|body)=%?([\w.\-]+)", ln))
+    every = set().union(*(kernels(c) for c in comps)) if comps else set()
+    return chain, every
+
+
+def profile_update(compiled, args_fn, updates: int, t_len: int, text: str) -> dict[str, Any]:
+    """Trace ``updates`` calls of a compiled update (``args_fn(i)`` gives call i's
+    arguments) and split the device time: kernels named like an instruction of the T-step
+    chains, library kernels (GEMMs, convolutions: cuBLAS / cuDNN / CUTLASS names) split by
+    whether they run a multiple of T times per update, and the rest (the batched work over
+    all B x T frames, the optimiser). Also the top kernels by time per update."""
+    chain_names, every = chain_kernel_names(text, t_len)
+    tdir = tempfile.mkdtemp(prefix="model_update_trace_")
+    try:
+        with jax.profiler.trace(tdir, create_perfetto_trace=True):
+            for i in range(updates):
+                jax.block_until_ready(compiled(*args_fn(i)))
+        events = _trace_events(tdir)
+    finally:
+        shutil.rmtree(tdir, ignore_errors=True)
+    kern = device_kernels(events, device_threads(events))
+    by_name: dict[str, list[float]] = collections.defaultdict(list)
+    for e in kern:
+        by_name[e["name"]].append(float(e["dur"]))
+    split = collections.Counter()
+    for name, durs in by_name.items():
+        per_update = len(durs) / updates
+        if name in chain_names:
+            part = "chain_xla"
+        elif name in every:
+            part = "batched_xla"
+        else:  # a library kernel, attributed by how often it runs
+            part = ("chain_library" if per_update >= t_len and per_update % t_len == 0
+                    else "batched_library")
+        split[part + "_ms"] += sum(durs) / updates / 1e3
+        split[part + "_kernels"] += per_update
+    top = sorted(by_name.items(), key=lambda kv: -sum(kv[1]))[:25]
+    return {
+        "traced_updates": updates,
+        "device_kernel_events_per_update": len(kern) / updates,
+        "device_kernel_sum_ms_per_update": sum(float(e["dur"]) for e in kern) / updates / 1e3,
+        "device_busy_ms_per_update": busy_us(kern) / updates / 1e3,
+        "median_kernel_us": statistics.median([float(e["dur"]) for e in kern]) if kern else None,
+        "split": dict(split),
+        "top_kernels": [{"name": k[:120], "per_update": len(v) / updates,
+                         "mean_us": statistics.fmean(v),
+                         "ms_per_update": sum(v) / updates / 1e3,
+                         "in_chain": k in chain_names} for k, v in top],
+    }
+
+
+def measure(variant: str, params, opt_state, batch, repeats: int, profile: int = 0
+            ) -> dict[str, Any]:
     model_losses.observe_sequence = VARIANTS[variant]  # what model_loss calls
     try:
         # a fresh function per variant: jit's cache must not hand back the other's program
@@ -144,7 +252,8 @@ def measure(variant: str, params, opt_state, batch, repeats: int) -> dict[str, A
         t0 = time.perf_counter()
         compiled = step.lower(params, opt_state, batch, jax.random.PRNGKey(0)).compile()
         compile_s = time.perf_counter() - t0
-        census = hlo_census(compiled.as_text())
+        text = compiled.as_text()
+        census = hlo_census(text)
         out = compiled(params, opt_state, batch, jax.random.PRNGKey(0))
         jax.block_until_ready(out)
         times = []
@@ -153,6 +262,9 @@ def measure(variant: str, params, opt_state, batch, repeats: int) -> dict[str, A
             out = compiled(params, opt_state, batch, jax.random.PRNGKey(i + 1))
             jax.block_until_ready(out)
             times.append(time.perf_counter() - t0)
+        prof = (profile_update(compiled,
+                               lambda i: (params, opt_state, batch, jax.random.PRNGKey(100 + i)),
+                               profile, batch.is_first.shape[0], text) if profile else None)
     finally:
         model_losses.observe_sequence = rssm.observe_sequence
     t_len = batch.is_first.shape[0]
@@ -166,6 +278,7 @@ def measure(variant: str, params, opt_state, batch, repeats: int) -> dict[str, A
         "kernels_in_chain": sum(sum(b.values()) for b in bodies),
         "chain_bodies": bodies,
         "loss": float(out[2]["model/loss"]),
+        **({"profile": prof} if prof else {}),
     }
 
 
@@ -177,8 +290,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--sequences", type=int, default=16, help="batch B of one update")
     ap.add_argument("--seq-len", type=int, default=64, help="T, model steps per sequence")
     ap.add_argument("--small", action="store_true", help="the small (CPU) model preset")
+    ap.add_argument("--blind", action="store_true",
+                    help="without the depth CNN encoder and decoder (use_depth off): their "
+                         "share of the update")
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--variants", default="after_scan,in_scan,noise_in_chain,remat_dots")
+    ap.add_argument("--profile", type=int, default=0, metavar="N",
+                    help="also trace N updates (jax.profiler) and split the device time "
+                         "into the T-step chains and the batched work (GPU)")
     ap.add_argument("--out", default=None, help="folder for model_update.json")
     args = ap.parse_args(argv)
     args.variants = check_choices(ap, args.variants, list(VARIANTS), "--variants")
@@ -188,23 +307,40 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main() -> None:
     args = parse_args()
     cfg = im.small_model_config() if args.small else im.InternalModelConfig()
+    if args.blind:
+        cfg = dataclasses.replace(cfg, use_depth=False)
     _, dims, params = fresh_model(args.robot, cfg, jax.random.PRNGKey(0))
     opt_state = im.make_optimizer(cfg).init(params)
     batch = random_batch(jax.random.PRNGKey(1), dims, args.seq_len, args.sequences)
     meta = {**run_metadata(), "device": device_name(), "argv": sys.argv,
             "robot": args.robot, "dims": dataclasses.asdict(dims),
-            "model": "small" if args.small else "paper", "sequences": args.sequences,
+            "model": "small" if args.small else "paper", "blind": args.blind,
+            "sequences": args.sequences,
             "seq_len": args.seq_len, "XLA_FLAGS": os.environ.get("XLA_FLAGS", "")}
     print(f"model update, {meta['model']} sizes, {args.sequences} x {args.seq_len}, "
           f"{meta['device']}")
     out = Path(args.out) / "model_update.json" if args.out else None
     rows = []
     for v in args.variants:
-        rows.append(measure(v, params, opt_state, batch, args.repeats))
+        rows.append(measure(v, params, opt_state, batch, args.repeats, args.profile))
         # after every row, so a step stopped at its limit keeps what finished
         write_json(rows, out, meta)
     print_table(rows, ["variant", "ms_per_update", "kernels_per_update", "kernels_in_chain",
                        "compile_s", "loss"])
+    for r in rows:
+        if "profile" not in r:
+            continue
+        p = r["profile"]
+        print(f"profile [{r['variant']}]: {p['device_kernel_events_per_update']:.0f} kernels, "
+              f"sum {p['device_kernel_sum_ms_per_update']:.2f} ms, busy "
+              f"{p['device_busy_ms_per_update']:.2f} ms per update; median kernel "
+              f"{p['median_kernel_us']} us")
+        for k, v in sorted(p["split"].items()):
+            print(f"  {k:28s} {v:10.2f}")
+        print(f"  {'kernel':64s} {'/update':>8s} {'mean us':>8s} {'ms':>7s} chain")
+        for t in p["top_kernels"]:
+            print(f"  {t['name'][:64]:64s} {t['per_update']:8.1f} {t['mean_us']:8.2f} "
+                  f"{t['ms_per_update']:7.3f} {t['in_chain']}")
 
 if __name__ == "__main__":
     main()
