@@ -18,7 +18,8 @@ steps before it), ``in_scan`` (the first form: a scan of ``observe_step_embedded
 here from the package's public pieces, same values), ``noise_in_chain`` (session 13's form:
 prior heads after the scan, posterior noise drawn inside each step), ``remat_dots`` (the
 package's form with the scan body rematerialised, only matmul outputs saved: fewer residual
-stores in the forward chain, more recomputation in the backward one).
+stores in the forward chain, more recomputation in the backward one), ``remat_nothing``
+(the body rematerialised whole: nothing saved inside it).
 
 Run: ``python experiments/bench/model_update_bench.py --out DIR`` (defaults: paper sizes,
 the data sizes of ``--robot`` (Go1), batch 16 × 64 steps). Writes DIR/model_update.json and
@@ -94,13 +95,15 @@ def observe_sequence_in_scan(params, prev_action, proprio, depth, is_first, key,
     return out
 
 
-def observe_sequence_after_scan(*, noise_in_chain: bool, remat: bool):
+def observe_sequence_after_scan(*, noise_in_chain: bool, remat: bool | str):
     """``observe_sequence`` with the prior heads after the scan, rebuilt from the package's
     pieces: ``noise_in_chain`` draws the posterior's Gumbel noise inside each step (session
     13's form; same keys, same values), ``remat`` puts the scan body under
     ``jax.checkpoint`` saving only matmul outputs (the forward chain stores far fewer
     residuals: on CPU its body falls from 137 to 64 fusions, mostly dynamic-update-slices of
-    saved values, and the backward chain recomputes the elementwise work: 78 -> 143)."""
+    saved values, and the backward chain recomputes the elementwise work: 78 -> 143);
+    ``remat="nothing"`` saves nothing inside the body (only the scan's carry and outputs: the
+    backward chain recomputes the whole step)."""
     def observe(params, prev_action, proprio, depth, is_first, key, start=None):
         t_len, batch, start, is_first, embeddings = _sequence_start(params, proprio, depth,
                                                                     is_first, start)
@@ -116,7 +119,9 @@ def observe_sequence_after_scan(*, noise_in_chain: bool, remat: bool):
             return post, (post, prev_state.x, post_logp)
 
         if remat:
-            body = jax.checkpoint(body, policy=jax.checkpoint_policies.dots_saveable)
+            body = jax.checkpoint(body, policy=jax.checkpoint_policies.nothing_saveable
+                                  if remat == "nothing"
+                                  else jax.checkpoint_policies.dots_saveable)
         per_step = k_post if noise_in_chain else noise(k_post)
         _, (post, prev_x, post_logp) = jax.lax.scan(
             body, start, (prev_action, embeddings, is_first, per_step))
@@ -127,7 +132,8 @@ def observe_sequence_after_scan(*, noise_in_chain: bool, remat: bool):
 
 VARIANTS = {"after_scan": rssm.observe_sequence, "in_scan": observe_sequence_in_scan,
             "noise_in_chain": observe_sequence_after_scan(noise_in_chain=True, remat=False),
-            "remat_dots": observe_sequence_after_scan(noise_in_chain=False, remat=True)}
+            "remat_dots": observe_sequence_after_scan(noise_in_chain=False, remat=True),
+            "remat_nothing": observe_sequence_after_scan(noise_in_chain=False, remat="nothing")}
 
 
 def random_batch(key: jax.Array, dims: im.ModelDims, t_len: int, batch: int) -> im.ModelBatch:
@@ -310,6 +316,9 @@ def main() -> None:
     if args.blind:
         cfg = dataclasses.replace(cfg, use_depth=False)
     _, dims, params = fresh_model(args.robot, cfg, jax.random.PRNGKey(0))
+    if args.blind:  # as the trainer builds a blind model: no image in the batch either
+        dims = dataclasses.replace(dims, depth_hw=(0, 0))
+        params = im.init_params(jax.random.PRNGKey(0), cfg, dims)
     opt_state = im.make_optimizer(cfg).init(params)
     batch = random_batch(jax.random.PRNGKey(1), dims, args.seq_len, args.sequences)
     meta = {**run_metadata(), "device": device_name(), "argv": sys.argv,
