@@ -15,6 +15,8 @@ set -u
 source experiments/bench/gpu_setup.sh || exit 1
 M="python3 experiments/bench/model_update_bench.py --repeats 10 --profile 3"
 run 150 $M --variants after_scan,remat_dots,remat_nothing --out $OUT/bench/mu_16x64
+# for call s31b on this warm machine (it picks the chain remat from these rows)
+mkdir -p /tmp/s31a && tar xOf $OUT/results.tar bench/mu_16x64/model_update.json > /tmp/s31a/mu_16x64.json
 M="$M --variants after_scan"
 run 70 $M --sequences 16 --seq-len 32 --out $OUT/bench/mu_16x32
 run 70 $M --sequences 32 --seq-len 32 --out $OUT/bench/mu_32x32

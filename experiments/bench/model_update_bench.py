@@ -13,13 +13,13 @@ Rows (one per variant): ``kernels_per_update`` (kernel-launching HLO instruction
 bodies × trip counts: see ``planner_profile.hlo_census``), ``kernels_in_chain`` (the scan
 bodies' kernels per time step, forward + backward), ``ms_per_update`` (median of
 ``--repeats`` after a warm-up), compile seconds. Variants: ``after_scan`` (the package's
-``observe_sequence``: prior heads after the scan, the posterior's Gumbel noise drawn for all
-steps before it), ``in_scan`` (the first form: a scan of ``observe_step_embedded``, rebuilt
+``observe_sequence`` as configured: prior heads after the scan, the posterior's Gumbel noise
+drawn for all steps before it), ``in_scan`` (the first form: a scan of ``observe_step_embedded``, rebuilt
 here from the package's public pieces, same values), ``noise_in_chain`` (session 13's form:
-prior heads after the scan, posterior noise drawn inside each step), ``remat_dots`` (the
-package's form with the scan body rematerialised, only matmul outputs saved: fewer residual
-stores in the forward chain, more recomputation in the backward one), ``remat_nothing``
-(the body rematerialised whole: nothing saved inside it).
+prior heads after the scan, posterior noise drawn inside each step), ``remat_dots`` and
+``remat_nothing`` (the package's form with ``InternalModelConfig.chain_remat`` DOTS or
+NOTHING: only matmul outputs, or nothing, saved inside the scan body; fewer residual stores
+in the forward chain, more recomputation in the backward one).
 
 Run: ``python experiments/bench/model_update_bench.py --out DIR`` (defaults: paper sizes,
 the data sizes of ``--robot`` (Go1), batch 16 × 64 steps). Writes DIR/model_update.json and
@@ -95,45 +95,42 @@ def observe_sequence_in_scan(params, prev_action, proprio, depth, is_first, key,
     return out
 
 
-def observe_sequence_after_scan(*, noise_in_chain: bool, remat: bool | str):
-    """``observe_sequence`` with the prior heads after the scan, rebuilt from the package's
-    pieces: ``noise_in_chain`` draws the posterior's Gumbel noise inside each step (session
-    13's form; same keys, same values), ``remat`` puts the scan body under
-    ``jax.checkpoint`` saving only matmul outputs (the forward chain stores far fewer
-    residuals: on CPU its body falls from 137 to 64 fusions, mostly dynamic-update-slices of
-    saved values, and the backward chain recomputes the elementwise work: 78 -> 143);
-    ``remat="nothing"`` saves nothing inside the body (only the scan's carry and outputs: the
-    backward chain recomputes the whole step)."""
-    def observe(params, prev_action, proprio, depth, is_first, key, start=None):
-        t_len, batch, start, is_first, embeddings = _sequence_start(params, proprio, depth,
-                                                                    is_first, start)
-        k_prior, k_post = jax.vmap(jax.random.split, out_axes=1)(jax.random.split(key, t_len))
-        noise = jax.vmap(lambda k: rssm.prior_noise(params, k, (batch,)))
+def observe_sequence_noise_in_chain(params, prev_action, proprio, depth, is_first, key,
+                                    start=None):
+    """Session 13's ``observe_sequence``: the prior heads after the scan, but the
+    posterior's Gumbel noise drawn inside each step (same keys, same values)."""
+    t_len, batch, start, is_first, embeddings = _sequence_start(params, proprio, depth,
+                                                                is_first, start)
+    k_prior, k_post = jax.vmap(jax.random.split, out_axes=1)(jax.random.split(key, t_len))
 
-        def body(state, inp):
-            act, emb, first, k_or_noise = inp
-            gumbel = (rssm.prior_noise(params, k_or_noise, (batch,)) if noise_in_chain
-                      else k_or_noise)
-            post, prev_state, post_logp = rssm._posterior_step(params, state, act, emb, first,
-                                                               gumbel)
-            return post, (post, prev_state.x, post_logp)
+    def body(state, inp):
+        act, emb, first, k = inp
+        post, prev_state, post_logp = rssm._posterior_step(
+            params, state, act, emb, first, rssm.prior_noise(params, k, (batch,)))
+        return post, (post, prev_state.x, post_logp)
 
-        if remat:
-            body = jax.checkpoint(body, policy=jax.checkpoint_policies.nothing_saveable
-                                  if remat == "nothing"
-                                  else jax.checkpoint_policies.dots_saveable)
-        per_step = k_post if noise_in_chain else noise(k_post)
-        _, (post, prev_x, post_logp) = jax.lax.scan(
-            body, start, (prev_action, embeddings, is_first, per_step))
-        prior, prior_logp = rssm._prior_heads(params, post.h, prev_x, noise(k_prior))
-        return post, prior, im.ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
+    _, (post, prev_x, post_logp) = jax.lax.scan(body, start, (prev_action, embeddings,
+                                                              is_first, k_post))
+    noise = jax.vmap(lambda k: rssm.prior_noise(params, k, (batch,)))
+    prior, prior_logp = rssm._prior_heads(params, post.h, prev_x, noise(k_prior))
+    return post, prior, im.ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
+
+
+def observe_sequence_remat(remat: im.ChainRemat):
+    """The package's ``observe_sequence`` with ``InternalModelConfig.chain_remat`` set to
+    ``remat`` (the scan body under ``jax.checkpoint``; on CPU, DOTS takes the forward
+    chain's body from 137 to 64 fusions, mostly dynamic-update-slices of saved values, and
+    the backward one from 78 to 143)."""
+    def observe(params, *args, **kwargs):
+        cfg = dataclasses.replace(params.cfg, chain_remat=remat)
+        return rssm.observe_sequence(params.replace(cfg=cfg), *args, **kwargs)
     return observe
 
 
 VARIANTS = {"after_scan": rssm.observe_sequence, "in_scan": observe_sequence_in_scan,
-            "noise_in_chain": observe_sequence_after_scan(noise_in_chain=True, remat=False),
-            "remat_dots": observe_sequence_after_scan(noise_in_chain=False, remat=True),
-            "remat_nothing": observe_sequence_after_scan(noise_in_chain=False, remat="nothing")}
+            "noise_in_chain": observe_sequence_noise_in_chain,
+            "remat_dots": observe_sequence_remat(im.ChainRemat.DOTS),
+            "remat_nothing": observe_sequence_remat(im.ChainRemat.NOTHING)}
 
 
 def random_batch(key: jax.Array, dims: im.ModelDims, t_len: int, batch: int) -> im.ModelBatch:

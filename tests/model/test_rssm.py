@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,6 +11,8 @@ import pytest
 
 from viploco.model import (
     GRAVITY,
+    ChainRemat,
+    InternalModelConfig,
     ModelState,
     imagine_step_from_noise,
     imagine_step_with_logp,
@@ -190,6 +194,32 @@ def test_observe_sequence_equals_a_loop_of_observe_steps(params, batch) -> None:
     # the prior's x is an Euler step from the previous posterior x (and from the reset state
     # where an episode starts), not from the posterior at the same t
     assert not np.allclose(seq[1].x[1:], seq[0].x[1:])
+
+
+def test_chain_remat_changes_neither_values_nor_gradients(params, batch) -> None:
+    """``cfg.chain_remat`` only moves work between the forward and backward chains: the
+    sequence's outputs and the gradient of a loss through the whole chain are the same with
+    every setting (to float32 rounding: the recomputed step may fuse differently)."""
+    prev_action = jnp.concatenate([jnp.zeros_like(batch.action[:1]), batch.action[:-1]], 0)
+    key = jax.random.PRNGKey(3)
+
+    def loss(variables, remat):
+        p = params.replace(variables=variables,
+                           cfg=dataclasses.replace(params.cfg, chain_remat=remat))
+        post, prior, stats = observe_sequence(p, prev_action, batch.proprio, batch.depth,
+                                              batch.is_first, key)
+        return (jnp.sum(post.h ** 2) + jnp.sum(post.x * prior.x)
+                + jnp.sum(stats.post_logp * jnp.exp(stats.prior_logp)))
+
+    grad = jax.jit(jax.value_and_grad(loss), static_argnums=1)
+    ref_v, ref_g = grad(params.variables, ChainRemat.NONE)
+    for remat in (ChainRemat.DOTS, ChainRemat.NOTHING):
+        v, g = grad(params.variables, remat)
+        np.testing.assert_allclose(v, ref_v, rtol=1e-5, err_msg=remat.value)
+        for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(ref_g)):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5, err_msg=remat.value)
+    with pytest.raises(ValueError, match="chain_remat='all' is unknown"):
+        InternalModelConfig(chain_remat="all")
 
 
 def test_init_params_deterministic_per_key(params, cfg, dims) -> None:

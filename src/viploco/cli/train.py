@@ -55,7 +55,8 @@ ALLOWED_TO_DIFFER = ("train.iterations", "train.checkpoint_every", "train.log_ev
 ADDED_KEYS = {"env.randomization.pushes": True, "model.x_stop_gradient": False,
               "model.estimator_zero_init": False, "model.estimator_nominal_bias": False,
               "model.com_loss_normalized": False, "model.com_variance_floor": 1e-4,
-              "model.prior_semi_implicit": False, "env.centerline_lookahead": None}
+              "model.prior_semi_implicit": False, "env.centerline_lookahead": None,
+              "model.chain_remat": "none"}
 """Config keys added after runs were saved without them, with the value that behaves as the
 code did before (a run saved without the key resumes when it has that value). Add a key
 here only when that value reproduces the old behaviour exactly."""

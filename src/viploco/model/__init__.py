@@ -12,6 +12,7 @@ Public API (pure functions over the pytrees of :mod:`viploco.model.state`)::
 """
 
 from viploco.model.config import (
+    ChainRemat,
     InternalModelConfig,
     ModelDims,
     Objective,
@@ -46,6 +47,7 @@ from viploco.model.train import make_optimizer, train_step
 
 __all__ = [
     "GRAVITY",
+    "ChainRemat",
     "InternalModelConfig",
     "InternalModelParams",
     "ModelBatch",

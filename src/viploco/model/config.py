@@ -32,6 +32,20 @@ class Objective(enum.Enum):
     """Ablation: TD-MPC2 latent consistency instead of KL + reconstruction."""
 
 
+class ChainRemat(enum.Enum):
+    """What the update's sequential chain (the posterior scan of ``observe_sequence``) keeps
+    for its backward pass. It changes where the work runs, never the values or gradients."""
+
+    NONE = "none"
+    """Autodiff's default: every residual a step needs is stored during the forward chain."""
+    DOTS = "dots"
+    """Only matrix-product outputs are stored; the backward chain recomputes the rest of
+    each step (``jax.checkpoint_policies.dots_saveable``)."""
+    NOTHING = "nothing"
+    """Nothing inside a step is stored (only the scan's carry and outputs); the backward
+    chain recomputes each step whole (``nothing_saveable``)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class InternalModelConfig:
     """Hyper-parameters of the internal model, its loss and its optimiser."""
@@ -166,6 +180,12 @@ class InternalModelConfig:
     imag_horizon: int = 5
     """Number of imagined x's given to the actor (Alg. 1, H)."""
 
+    # --- how the update computes (never what) ---------------------------------
+    chain_remat: Annotated[ChainRemat, tyro.conf.EnumChoicesFromValues] = ChainRemat.NONE
+    """What the update's posterior chain stores for its backward pass (same values and
+    gradients; fewer kernels in the forward chain, more in the backward one:
+    ``experiments/bench/model_update_bench.py``)."""
+
     # --- optimiser ----------------------------------------------------------
     lr: float = 1e-4
     """Adam learning rate."""
@@ -175,6 +195,13 @@ class InternalModelConfig:
     """Global-norm gradient clip."""
 
     def __post_init__(self) -> None:
+        if isinstance(self.chain_remat, str):
+            try:
+                object.__setattr__(self, "chain_remat", ChainRemat(self.chain_remat))
+            except ValueError as err:
+                raise ValueError(
+                    f"InternalModelConfig.chain_remat={self.chain_remat!r} is unknown; use "
+                    f"one of {[c.value for c in ChainRemat]}.") from err
         if isinstance(self.objective, str):
             try:
                 object.__setattr__(self, "objective", Objective(self.objective))

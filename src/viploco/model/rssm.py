@@ -20,7 +20,7 @@ import distrax
 import jax
 import jax.numpy as jnp
 
-from viploco.model.config import InternalModelConfig, ModelDims
+from viploco.model.config import ChainRemat, InternalModelConfig, ModelDims
 from viploco.model.latent import (
     gumbel_noise,
     mode_onehot,
@@ -230,10 +230,20 @@ def observe_sequence(
         post, prev_state, post_logp = _posterior_step(params, state, act, emb, first, gumbel)
         return post, (post, prev_state.x, post_logp)
 
+    body = _REMAT[params.cfg.chain_remat](body)
     _, (post, prev_x, post_logp) = jax.lax.scan(
         body, start, (prev_action, embeddings, is_first, noise(k_post)))
     prior, prior_logp = _prior_heads(params, post.h, prev_x, noise(k_prior))
     return post, prior, ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
+
+
+_REMAT = {
+    ChainRemat.NONE: lambda f: f,
+    ChainRemat.DOTS: lambda f: jax.checkpoint(f, policy=jax.checkpoint_policies.dots_saveable),
+    ChainRemat.NOTHING: lambda f: jax.checkpoint(
+        f, policy=jax.checkpoint_policies.nothing_saveable),
+}
+"""How :func:`observe_sequence` wraps its scan body for each ``cfg.chain_remat``."""
 
 
 def imagine_step(params: InternalModelParams, state: ModelState, action: Array, key: Array
