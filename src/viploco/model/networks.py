@@ -80,6 +80,75 @@ class DepthEncoder(nn.Module):
         return x.reshape(lead + (-1,))
 
 
+def _subpixel_taps(kernel: int, stride: int) -> tuple[list[list[tuple[int, int]]], int, int]:
+    """For a 'SAME' transposed convolution of ``kernel`` taps and ``stride`` along one axis
+    (``lax.conv_transpose``, kernel not flipped), output ``y[s*i + a]`` is the sum over taps
+    ``t`` of ``W[t] * x[i + off]``: per phase ``a`` the list of (t, off), and the smallest
+    and largest ``off`` over all phases."""
+    pad_len = kernel + stride - 2
+    pad_lo = kernel - 1 if stride > kernel - 1 else math.ceil(pad_len / 2)
+    phases = [[(t, (a + t - pad_lo) // stride) for t in range(kernel)
+               if (a + t - pad_lo) % stride == 0] for a in range(stride)]
+    offs = [off for ph in phases for _, off in ph]
+    return phases, min(offs), max(offs)
+
+
+def subpixel_conv_transpose(x: Array, kernel: Array, stride: int) -> Array:
+    """``lax.conv_transpose(x, kernel, (stride, stride), 'SAME')`` (NHWC, HWIO, what
+    ``nn.ConvTranspose`` computes) without dilating the input: one stride-1 convolution
+    whose outputs are the ``stride**2`` output phases, then a pixel shuffle.
+
+    Same values (to float32 rounding) and gradients. XLA lowers the input-dilated form's
+    weight gradient to a cuDNN kernel that took 20 ms per update for the decoder's last
+    layer at 1,024 frames on an H200 (16 -> 1 channels, 32 -> 64 px); the stride-1 form
+    has only standard convolutions and no products with inserted zeros
+    (experiments/bench/NOTES.md, session 31).
+
+    Args:
+      x: (N, H, W, Cin).
+      kernel: (k, k, Cin, Cout), the ``nn.ConvTranspose`` kernel.
+      stride: the transposed convolution's stride.
+    Returns:
+      (N, stride*H, stride*W, Cout).
+    """
+    k, _, cin, cout = kernel.shape
+    phases, lo, hi = _subpixel_taps(k, stride)
+    size = hi - lo + 1
+    # (size, size, Cin, stride, stride, Cout): the stride-1 kernel of every output phase
+    sub = jnp.zeros((size, size, cin, stride, stride, cout), kernel.dtype)
+    for a, ph_a in enumerate(phases):
+        for b, ph_b in enumerate(phases):
+            for ta, oa in ph_a:
+                for tb, ob in ph_b:
+                    sub = sub.at[oa - lo, ob - lo, :, a, b, :].set(kernel[ta, tb])
+    y = jax.lax.conv_general_dilated(
+        x, sub.reshape(size, size, cin, stride * stride * cout), window_strides=(1, 1),
+        padding=((-lo, hi), (-lo, hi)), dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    n, h, w, _ = y.shape
+    y = y.reshape(n, h, w, stride, stride, cout).transpose(0, 1, 3, 2, 4, 5)
+    return y.reshape(n, h * stride, w * stride, cout)
+
+
+class SubpixelConvTranspose(nn.Module):
+    """``nn.ConvTranspose(features, (k, k), strides=(s, s), padding='SAME')`` with the same
+    parameters (names, shapes, initialisers), computed by :func:`subpixel_conv_transpose`."""
+
+    features: int
+    kernel_size: int
+    stride: int
+    use_bias: bool = True
+
+    @nn.compact
+    def __call__(self, x: Array) -> Array:
+        k = self.kernel_size
+        kernel = self.param("kernel", nn.initializers.lecun_normal(),
+                            (k, k, x.shape[-1], self.features))
+        y = subpixel_conv_transpose(x, kernel, self.stride)
+        if self.use_bias:
+            y = y + self.param("bias", nn.initializers.zeros, (self.features,))
+        return y
+
+
 class DepthDecoder(nn.Module):
     """Mirror of :class:`DepthEncoder`: (..., F) -> (..., H, W) mean image."""
 
@@ -97,8 +166,9 @@ class DepthDecoder(nn.Module):
         for i in range(self.stages):
             last = i == self.stages - 1
             out_ch = 1 if last else self.depth * 2 ** (self.stages - 2 - i)
-            x = nn.ConvTranspose(out_ch, (self.kernel, self.kernel), strides=(2, 2),
-                                 padding="SAME", use_bias=last)(x)
+            # named as nn.ConvTranspose would be: the parameter tree (and bundles) stay
+            x = SubpixelConvTranspose(out_ch, self.kernel, 2, use_bias=last,
+                                      name=f"ConvTranspose_{i}")(x)
             if not last:
                 x = nn.silu(nn.LayerNorm()(x))
         return x[..., 0].reshape(lead + x.shape[1:3])

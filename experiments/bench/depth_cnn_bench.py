@@ -1,0 +1,114 @@
+"""Depth CNN of the internal model: forward and gradient time of the encoder, the decoder
+and each of their layers, with the decoder's transposed convolutions in both forms.
+
+Why: session 31's profile of one model update (H200, 16 x 64) put 29 of its 51 ms in cuDNN
+kernels outside the chain, and a blind update took 21 ms. The decoder's gradient was the
+culprit: ``nn.ConvTranspose`` is an input-dilated convolution, and its weight gradient ran
+as a slow cuDNN kernel (20 ms for the last layer, 16 -> 1 channels at 1,024 frames). The
+decoder now computes the same transposed convolutions as stride-1 convolutions plus a pixel
+shuffle (``viploco.model.networks.subpixel_conv_transpose``). Rows: ``dilated`` (the
+``lax.conv_transpose`` form) and ``subpixel`` (the package's), same weights and inputs.
+
+Run: ``python experiments/bench/depth_cnn_bench.py [--frames 1024] --out DIR`` (paper sizes:
+64 x 64 depth, channel multiplier 16, kernel 4). Writes DIR/depth_cnn.json, prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from viploco.bench.common import device_name, print_table, run_metadata, write_json
+from viploco.model.networks import DepthEncoder, subpixel_conv_transpose
+
+
+def _ms(fn, *args, repeats: int) -> float:
+    fn = jax.jit(fn)
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
+def _fwd_grad(apply, params, x, repeats: int) -> tuple[float, float]:
+    grad = jax.grad(lambda p, x: jnp.sum(apply(p, x) ** 2))
+    return _ms(apply, params, x, repeats=repeats), _ms(grad, params, x, repeats=repeats)
+
+
+def transposed(form: str, stride: int):
+    """One transposed convolution, kernel (k, k, Cin, Cout), in the given form."""
+    if form == "dilated":
+        return lambda w, x: jax.lax.conv_transpose(x, w, (stride, stride), "SAME",
+                                                   dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    return lambda w, x: subpixel_conv_transpose(x, w, stride)
+
+
+def decoder_layers(depth: int, stages: int, min_res: int) -> list[tuple[int, int, int]]:
+    """(Cin, Cout, input resolution) of each transposed convolution of the DepthDecoder."""
+    rows, ch, res = [], depth * 2 ** (stages - 1), min_res
+    for i in range(stages):
+        out = 1 if i == stages - 1 else depth * 2 ** (stages - 2 - i)
+        rows.append((ch, out, res))
+        ch, res = out, res * 2
+    return rows
+
+
+def measure(frames: int, size: int, depth: int, kernel: int, repeats: int
+            ) -> list[dict[str, Any]]:
+    key = jax.random.PRNGKey(0)
+    stages = (size // 4).bit_length() - 1  # down to 4 x 4, as ModelDims.cnn_stages
+    rows = []
+    img = jax.random.uniform(key, (frames, size, size)) - 0.5
+    enc = DepthEncoder(depth, kernel, stages)
+    fwd, grad = _fwd_grad(enc.apply, enc.init(key, img[:1]), img, repeats)
+    rows.append({"part": "encoder", "form": "conv", "fwd_ms": fwd, "grad_ms": grad})
+    for form in ("dilated", "subpixel"):
+        conv = transposed(form, 2)
+        total_f = total_g = 0.0
+        for cin, cout, res in decoder_layers(depth, stages, 4):
+            x = jax.random.normal(key, (frames, res, res, cin))
+            w = nn.initializers.lecun_normal()(key, (kernel, kernel, cin, cout))
+            fwd, grad = _fwd_grad(conv, w, x, repeats)
+            total_f, total_g = total_f + fwd, total_g + grad
+            rows.append({"part": f"convT {cin}->{cout} @{res}", "form": form, "fwd_ms": fwd,
+                         "grad_ms": grad})
+        rows.append({"part": "decoder convTs (sum)", "form": form, "fwd_ms": total_f,
+                     "grad_ms": total_g})
+    return rows
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Command-line options (``argv`` default: ``sys.argv[1:]``)."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=1024, help="images per call (16 x 64)")
+    ap.add_argument("--size", type=int, default=64, help="depth image side [px]")
+    ap.add_argument("--depth", type=int, default=16, help="channel multiplier")
+    ap.add_argument("--kernel", type=int, default=4)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--out", default=None, help="folder for depth_cnn.json")
+    return ap.parse_args(argv)
+
+
+def main() -> None:
+    a = parse_args()
+    rows = measure(a.frames, a.size, a.depth, a.kernel, a.repeats)
+    meta = {**run_metadata(), "device": device_name(), "argv": sys.argv, "frames": a.frames,
+            "size": a.size, "depth": a.depth, "kernel": a.kernel}
+    write_json(rows, Path(a.out) / "depth_cnn.json" if a.out else None, meta)
+    print(f"depth CNN, {a.frames} frames of {a.size} x {a.size}, {meta['device']}")
+    print_table(rows, ["part", "form", "fwd_ms", "grad_ms"])
+
+
+if __name__ == "__main__":
+    main()
