@@ -16,10 +16,11 @@ bodies' kernels per time step, forward + backward), ``ms_per_update`` (median of
 ``observe_sequence`` as configured: prior heads after the scan, the posterior's Gumbel noise
 drawn for all steps before it), ``in_scan`` (the first form: a scan of ``observe_step_embedded``, rebuilt
 here from the package's public pieces, same values), ``noise_in_chain`` (session 13's form:
-prior heads after the scan, posterior noise drawn inside each step), ``remat_dots`` and
-``remat_nothing`` (the package's form with ``InternalModelConfig.chain_remat`` DOTS or
-NOTHING: only matmul outputs, or nothing, saved inside the scan body; fewer residual stores
-in the forward chain, more recomputation in the backward one).
+prior heads after the scan, posterior noise drawn inside each step), ``remat_none``,
+``remat_dots`` and ``remat_nothing`` (the package's form with
+``InternalModelConfig.chain_remat`` NONE, DOTS (the default since session 31) or NOTHING:
+everything, only matmul outputs, or nothing saved inside the scan body; fewer residual
+stores in the forward chain, more recomputation in the backward one).
 
 Run: ``python experiments/bench/model_update_bench.py --out DIR`` (defaults: paper sizes,
 the data sizes of ``--robot`` (Go1), batch 16 × 64 steps). Writes DIR/model_update.json and
@@ -46,7 +47,6 @@ import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from planner_profile import (
-    _COMP,
     _KERNEL,
     _TRIP,
     _WHILE,
@@ -55,6 +55,7 @@ from planner_profile import (
     device_kernels,
     device_threads,
     hlo_census,
+    hlo_computations,
 )
 
 from viploco import model as im
@@ -129,6 +130,7 @@ def observe_sequence_remat(remat: im.ChainRemat):
 
 VARIANTS = {"after_scan": rssm.observe_sequence, "in_scan": observe_sequence_in_scan,
             "noise_in_chain": observe_sequence_noise_in_chain,
+            "remat_none": observe_sequence_remat(im.ChainRemat.NONE),
             "remat_dots": observe_sequence_remat(im.ChainRemat.DOTS),
             "remat_nothing": observe_sequence_remat(im.ChainRemat.NOTHING)}
 
@@ -161,22 +163,9 @@ def chain_kernel_names(text: str, t_len: int) -> tuple[set[str], set[str]]:
     that run ``t_len`` times (the forward and backward chains) and the computations they
     call (e.g. command buffers), and of all kernel-launching instructions of the module. XLA
     names a fusion's kernel after its instruction ("." written "_"), so these are the
-    trace's kernel names;
-    library kernels (cuBLAS, cuDNN, CUTLASS GEMMs and convolutions) keep their own names and
-    are in neither set."""
-    comps: dict[str, list[str]] = {}
-    cur = None
-    for line in text.splitlines():
-        m = _COMP.match(line)
-        if m and not line.startswith(" "):
-            cur = m.group(1)
-            comps[cur] = []
-            continue
-        if cur is not None:
-            if line.startswith("}"):
-                cur = None
-            else:
-                comps[cur].append(line)
+    trace's kernel names; library kernels (cuBLAS, cuDNN, CUTLASS GEMMs and convolutions)
+    keep their own names and are in neither set."""
+    comps, _ = hlo_computations(text)
 
     def kernels(c: str) -> set[str]:
         # the kernel is named after the instruction, with "." as "_" (fusion.3 -> fusion_3)

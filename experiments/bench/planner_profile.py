@@ -64,10 +64,9 @@ _CALL = re.compile(r"=\s*\S+\s+call\(.*to_apply=%?([\w.\-]+)")
 _TRIP = re.compile(r'"known_trip_count":\{"n":"(\d+)"\}')
 
 
-def hlo_census(text: str) -> dict[str, Any]:
-    """Kernel-launching instructions per computation of an optimised HLO module's text, and
-    the implied kernels per execution (called computations such as command buffers once,
-    while bodies × their known trip counts, nested)."""
+def hlo_computations(text: str) -> tuple[dict[str, list[str]], str | None]:
+    """An optimised HLO module's text as {computation name: its instruction lines} and the
+    name of its ENTRY computation (None when there is none)."""
     comps: dict[str, list[str]] = {}
     entry = None
     cur = None
@@ -84,6 +83,14 @@ def hlo_census(text: str) -> dict[str, Any]:
                 cur = None
             else:
                 comps[cur].append(line)
+    return comps, entry
+
+
+def hlo_census(text: str) -> dict[str, Any]:
+    """Kernel-launching instructions per computation of an optimised HLO module's text, and
+    the implied kernels per execution (called computations such as command buffers once,
+    while bodies × their known trip counts, nested)."""
+    comps, entry = hlo_computations(text)
 
     def own(name: str) -> dict[str, int]:
         c = collections.Counter(m.group(1) for ln in comps.get(name, ())

@@ -181,10 +181,11 @@ class InternalModelConfig:
     """Number of imagined x's given to the actor (Alg. 1, H)."""
 
     # --- how the update computes (never what) ---------------------------------
-    chain_remat: Annotated[ChainRemat, tyro.conf.EnumChoicesFromValues] = ChainRemat.NONE
+    chain_remat: Annotated[ChainRemat, tyro.conf.EnumChoicesFromValues] = ChainRemat.DOTS
     """What the update's posterior chain stores for its backward pass (same values and
-    gradients; fewer kernels in the forward chain, more in the backward one:
-    ``experiments/bench/model_update_bench.py``)."""
+    gradients). DOTS: the chain's kernels per step 131 -> 73 and one update 50.7 -> 47.0 ms
+    on an H200 (16 x 64, session 31, ``experiments/bench/model_update_bench.py``); NOTHING
+    gave 50.8 ms."""
 
     # --- optimiser ----------------------------------------------------------
     lr: float = 1e-4
