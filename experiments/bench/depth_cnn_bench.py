@@ -16,6 +16,7 @@ Run: ``python experiments/bench/depth_cnn_bench.py [--frames 1024] --out DIR`` (
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import sys
 import time
@@ -26,8 +27,9 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from viploco import model as im
 from viploco.bench.common import device_name, print_table, run_metadata, write_json
-from viploco.model.networks import DepthEncoder, subpixel_conv_transpose
+from viploco.model.networks import DepthDecoder, DepthEncoder, subpixel_conv_transpose
 
 
 def _ms(fn, *args, repeats: int) -> float:
@@ -54,31 +56,31 @@ def transposed(form: str, stride: int):
     return lambda w, x: subpixel_conv_transpose(x, w, stride)
 
 
-def decoder_layers(depth: int, stages: int, min_res: int) -> list[tuple[int, int, int]]:
-    """(Cin, Cout, input resolution) of each transposed convolution of the DepthDecoder."""
-    rows, ch, res = [], depth * 2 ** (stages - 1), min_res
-    for i in range(stages):
-        out = 1 if i == stages - 1 else depth * 2 ** (stages - 2 - i)
-        rows.append((ch, out, res))
-        ch, res = out, res * 2
-    return rows
+def decoder_layers(cfg: im.InternalModelConfig, size: int) -> list[tuple[int, int, int]]:
+    """(Cin, Cout, input resolution) of each transposed convolution of the model's
+    DepthDecoder, read from its initialised kernels (k, k, Cin, Cout)."""
+    stages = im.ModelDims(proprio=1, action=1, joints=1, depth_hw=(size, size)).cnn_stages(cfg)
+    dec = DepthDecoder(cfg.cnn_depth, cfg.cnn_kernel, stages, cfg.cnn_min_res)
+    params = dec.init(jax.random.PRNGKey(0), jnp.zeros((1, 1)))["params"]
+    return [(*params[f"ConvTranspose_{i}"]["kernel"].shape[2:], cfg.cnn_min_res * 2 ** i)
+            for i in range(stages)]
 
 
-def measure(frames: int, size: int, depth: int, kernel: int, repeats: int
+def measure(frames: int, size: int, cfg: im.InternalModelConfig, repeats: int
             ) -> list[dict[str, Any]]:
     key = jax.random.PRNGKey(0)
-    stages = (size // 4).bit_length() - 1  # down to 4 x 4, as ModelDims.cnn_stages
+    layers = decoder_layers(cfg, size)
     rows = []
     img = jax.random.uniform(key, (frames, size, size)) - 0.5
-    enc = DepthEncoder(depth, kernel, stages)
+    enc = DepthEncoder(cfg.cnn_depth, cfg.cnn_kernel, len(layers))
     fwd, grad = _fwd_grad(enc.apply, enc.init(key, img[:1]), img, repeats)
     rows.append({"part": "encoder", "form": "conv", "fwd_ms": fwd, "grad_ms": grad})
     for form in ("dilated", "subpixel"):
         conv = transposed(form, 2)
         total_f = total_g = 0.0
-        for cin, cout, res in decoder_layers(depth, stages, 4):
+        for cin, cout, res in layers:
             x = jax.random.normal(key, (frames, res, res, cin))
-            w = nn.initializers.lecun_normal()(key, (kernel, kernel, cin, cout))
+            w = nn.initializers.lecun_normal()(key, (cfg.cnn_kernel, cfg.cnn_kernel, cin, cout))
             fwd, grad = _fwd_grad(conv, w, x, repeats)
             total_f, total_g = total_f + fwd, total_g + grad
             rows.append({"part": f"convT {cin}->{cout} @{res}", "form": form, "fwd_ms": fwd,
@@ -93,8 +95,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=1024, help="images per call (16 x 64)")
     ap.add_argument("--size", type=int, default=64, help="depth image side [px]")
-    ap.add_argument("--depth", type=int, default=16, help="channel multiplier")
-    ap.add_argument("--kernel", type=int, default=4)
+    ap.add_argument("--depth", type=int, default=im.InternalModelConfig.cnn_depth,
+                    help="channel multiplier")
+    ap.add_argument("--kernel", type=int, default=im.InternalModelConfig.cnn_kernel)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--out", default=None, help="folder for depth_cnn.json")
     return ap.parse_args(argv)
@@ -102,7 +105,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main() -> None:
     a = parse_args()
-    rows = measure(a.frames, a.size, a.depth, a.kernel, a.repeats)
+    cfg = dataclasses.replace(im.InternalModelConfig(), cnn_depth=a.depth, cnn_kernel=a.kernel)
+    rows = measure(a.frames, a.size, cfg, a.repeats)
     meta = {**run_metadata(), "device": device_name(), "argv": sys.argv, "frames": a.frames,
             "size": a.size, "depth": a.depth, "kernel": a.kernel}
     write_json(rows, Path(a.out) / "depth_cnn.json" if a.out else None, meta)

@@ -51,11 +51,12 @@ from planner_profile import (
     _TRIP,
     _WHILE,
     _trace_events,
-    busy_us,
     device_kernels,
     device_threads,
     hlo_census,
     hlo_computations,
+    kernel_stats,
+    kernels_by_name,
 )
 
 from viploco import model as im
@@ -205,9 +206,7 @@ def profile_update(compiled, args_fn, updates: int, t_len: int, text: str) -> di
     finally:
         shutil.rmtree(tdir, ignore_errors=True)
     kern = device_kernels(events, device_threads(events))
-    by_name: dict[str, list[float]] = collections.defaultdict(list)
-    for e in kern:
-        by_name[e["name"]].append(float(e["dur"]))
+    by_name = kernels_by_name(kern)
     split = collections.Counter()
     for name, durs in by_name.items():
         per_update = len(durs) / updates
@@ -221,12 +220,13 @@ def profile_update(compiled, args_fn, updates: int, t_len: int, text: str) -> di
         split[part + "_ms"] += sum(durs) / updates / 1e3
         split[part + "_kernels"] += per_update
     top = sorted(by_name.items(), key=lambda kv: -sum(kv[1]))[:25]
+    stats = kernel_stats(kern, updates)
     return {
         "traced_updates": updates,
-        "device_kernel_events_per_update": len(kern) / updates,
-        "device_kernel_sum_ms_per_update": sum(float(e["dur"]) for e in kern) / updates / 1e3,
-        "device_busy_ms_per_update": busy_us(kern) / updates / 1e3,
-        "median_kernel_us": statistics.median([float(e["dur"]) for e in kern]) if kern else None,
+        "device_kernel_events_per_update": stats["events"],
+        "device_kernel_sum_ms_per_update": stats["sum_ms"],
+        "device_busy_ms_per_update": stats["busy_ms"],
+        "median_kernel_us": stats["median_us"],
         "split": dict(split),
         "top_kernels": [{"name": k[:120], "per_update": len(v) / updates,
                          "mean_us": statistics.fmean(v),
@@ -237,6 +237,7 @@ def profile_update(compiled, args_fn, updates: int, t_len: int, text: str) -> di
 
 def measure(variant: str, params, opt_state, batch, repeats: int, profile: int = 0
             ) -> dict[str, Any]:
+    t_len = batch.is_first.shape[0]
     model_losses.observe_sequence = VARIANTS[variant]  # what model_loss calls
     try:
         # a fresh function per variant: jit's cache must not hand back the other's program
@@ -256,10 +257,9 @@ def measure(variant: str, params, opt_state, batch, repeats: int, profile: int =
             times.append(time.perf_counter() - t0)
         prof = (profile_update(compiled,
                                lambda i: (params, opt_state, batch, jax.random.PRNGKey(100 + i)),
-                               profile, batch.is_first.shape[0], text) if profile else None)
+                               profile, t_len, text) if profile else None)
     finally:
         model_losses.observe_sequence = rssm.observe_sequence
-    t_len = batch.is_first.shape[0]
     bodies = chain_bodies(census, t_len)  # forward and backward chain
     return {
         "variant": variant,

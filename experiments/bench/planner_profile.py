@@ -169,6 +169,23 @@ def busy_us(kernels: list[dict[str, Any]]) -> float:
     return total
 
 
+def kernels_by_name(kernels: list[dict[str, Any]]) -> dict[str, list[float]]:
+    """The durations [us] of :func:`device_kernels` events, by kernel name."""
+    by_name: dict[str, list[float]] = collections.defaultdict(list)
+    for e in kernels:
+        by_name[e["name"]].append(float(e["dur"]))
+    return by_name
+
+
+def kernel_stats(kernels: list[dict[str, Any]], calls: int) -> dict[str, float | None]:
+    """Per call of a traced function: kernel events, their summed time [ms], the device's
+    busy time (the union of their intervals) [ms]; and the median kernel [us]."""
+    durs = [float(e["dur"]) for e in kernels]
+    return {"events": len(durs) / calls, "sum_ms": sum(durs) / calls / 1e3,
+            "busy_ms": busy_us(kernels) / calls / 1e3,
+            "median_us": statistics.median(durs) if durs else None}
+
+
 def keys_in_chain_planner() -> PlannerModel:
     """The internal model's PlannerModel as it was before the step noise was drawn ahead
     (session 7): every model step draws its latent's Gumbel noise from its own key, inside
@@ -229,20 +246,18 @@ def profile(robot: str, robots: int, cfg: MPPIConfig, calls: int, trace_dir: str
     events = _trace_events(trace_dir)
     names = device_threads(events)
     kern = device_kernels(events, names)
-    by_name: dict[str, list[float]] = collections.defaultdict(list)
-    for e in kern:
-        by_name[e["name"]].append(float(e["dur"]))
-    top = sorted(by_name.items(), key=lambda kv: -sum(kv[1]))[:20]
+    top = sorted(kernels_by_name(kern).items(), key=lambda kv: -sum(kv[1]))[:20]
     n = calls
+    stats = kernel_stats(kern, n)
     summary = {
         "device": device_name(), "robot": robot, "robots": robots, "calls": n,
         "xla_flags": os.environ.get("XLA_FLAGS", ""), "compile_s": compile_s,
         "ms_per_step_untraced": 1e3 * statistics.median(walls),
         "ms_per_step_traced": 1e3 * statistics.median(traced),
-        "device_kernel_events_per_step": len(kern) / n,
-        "device_kernel_sum_ms_per_step": sum(float(e["dur"]) for e in kern) / n / 1e3,
-        "device_busy_ms_per_step": busy_us(kern) / n / 1e3,
-        "median_kernel_us": statistics.median([float(e["dur"]) for e in kern]) if kern else None,
+        "device_kernel_events_per_step": stats["events"],
+        "device_kernel_sum_ms_per_step": stats["sum_ms"],
+        "device_busy_ms_per_step": stats["busy_ms"],
+        "median_kernel_us": stats["median_us"],
         "implied_kernels_per_step_hlo": census.get("kernels_per_execution_implied"),
     }
     top_rows = [{"name": k[:120], "per_step": len(v) / n, "mean_us": statistics.fmean(v),
