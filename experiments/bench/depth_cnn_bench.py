@@ -48,12 +48,19 @@ def _fwd_grad(apply, params, x, repeats: int) -> tuple[float, float]:
     return _ms(apply, params, x, repeats=repeats), _ms(grad, params, x, repeats=repeats)
 
 
+def dilated_conv_transpose(x: jax.Array, kernel: jax.Array, stride: int) -> jax.Array:
+    """The old form, what ``nn.ConvTranspose(padding='SAME')`` computes: a convolution of
+    the stride-dilated input (same signature as ``subpixel_conv_transpose``)."""
+    return jax.lax.conv_transpose(x, kernel, (stride, stride), "SAME",
+                                  dimension_numbers=("NHWC", "HWIO", "NHWC"))
+
+
+FORMS = {"dilated": dilated_conv_transpose, "subpixel": subpixel_conv_transpose}
+
+
 def transposed(form: str, stride: int):
     """One transposed convolution, kernel (k, k, Cin, Cout), in the given form."""
-    if form == "dilated":
-        return lambda w, x: jax.lax.conv_transpose(x, w, (stride, stride), "SAME",
-                                                   dimension_numbers=("NHWC", "HWIO", "NHWC"))
-    return lambda w, x: subpixel_conv_transpose(x, w, stride)
+    return lambda w, x: FORMS[form](x, w, stride)
 
 
 def decoder_layers(cfg: im.InternalModelConfig, size: int) -> list[tuple[int, int, int]]:

@@ -20,7 +20,10 @@ prior heads after the scan, posterior noise drawn inside each step), ``remat_non
 ``remat_dots`` and ``remat_nothing`` (the package's form with
 ``InternalModelConfig.chain_remat`` NONE, DOTS (the default since session 31) or NOTHING:
 everything, only matmul outputs, or nothing saved inside the scan body; fewer residual
-stores in the forward chain, more recomputation in the backward one).
+stores in the forward chain, more recomputation in the backward one), and
+``remat_dots_dilated`` (``remat_dots`` with the depth decoder's transposed convolutions in
+their pre-session-31 form, input-dilated as ``nn.ConvTranspose`` computes them: the
+same-card baseline of the sub-pixel form; ``depth_cnn_bench.py`` times them layer by layer).
 
 Run: ``python experiments/bench/model_update_bench.py --out DIR`` (defaults: paper sizes,
 the data sizes of ``--robot`` (Go1), batch 16 × 64 steps). Writes DIR/model_update.json and
@@ -46,6 +49,7 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from depth_cnn_bench import FORMS
 from planner_profile import (
     _KERNEL,
     _TRIP,
@@ -69,7 +73,7 @@ from viploco.bench.common import (
 )
 from viploco.bench.planner_bench import fresh_model
 from viploco.model import losses as model_losses
-from viploco.model import rssm
+from viploco.model import networks, rssm
 
 
 def _sequence_start(params, proprio, depth, is_first, start):
@@ -133,7 +137,12 @@ VARIANTS = {"after_scan": rssm.observe_sequence, "in_scan": observe_sequence_in_
             "noise_in_chain": observe_sequence_noise_in_chain,
             "remat_none": observe_sequence_remat(im.ChainRemat.NONE),
             "remat_dots": observe_sequence_remat(im.ChainRemat.DOTS),
-            "remat_nothing": observe_sequence_remat(im.ChainRemat.NOTHING)}
+            "remat_nothing": observe_sequence_remat(im.ChainRemat.NOTHING),
+            "remat_dots_dilated": observe_sequence_remat(im.ChainRemat.DOTS)}
+CONV_FORM = {"remat_dots_dilated": "dilated"}
+"""The decoder's transposed-convolution form per variant (default ``subpixel``, the
+package's): ``remat_dots_dilated`` is ``remat_dots`` with the decoder as it was before
+session 31 (input-dilated convolutions), a same-card baseline for the sub-pixel form."""
 
 
 def random_batch(key: jax.Array, dims: im.ModelDims, t_len: int, batch: int) -> im.ModelBatch:
@@ -239,6 +248,7 @@ def measure(variant: str, params, opt_state, batch, repeats: int, profile: int =
             ) -> dict[str, Any]:
     t_len = batch.is_first.shape[0]
     model_losses.observe_sequence = VARIANTS[variant]  # what model_loss calls
+    networks.subpixel_conv_transpose = FORMS[CONV_FORM.get(variant, "subpixel")]
     try:
         # a fresh function per variant: jit's cache must not hand back the other's program
         step = jax.jit(lambda *a: im.train_step(*a))
@@ -260,6 +270,7 @@ def measure(variant: str, params, opt_state, batch, repeats: int, profile: int =
                                profile, t_len, text) if profile else None)
     finally:
         model_losses.observe_sequence = rssm.observe_sequence
+        networks.subpixel_conv_transpose = FORMS["subpixel"]
     bodies = chain_bodies(census, t_len)  # forward and backward chain
     return {
         "variant": variant,
