@@ -44,6 +44,7 @@ def main(argv: list[str] | None = None) -> None:
     from viploco.evaluation.evaluate import EvalConfig, evaluate
     from viploco.evaluation.policies import make_controller
     from viploco.terrain.types import TerrainType
+    from viploco.training.config import method_label
     from viploco.training.export import load_policy
 
     ckpt = args.checkpoint if args.checkpoint is not None else default_checkpoint("go1")
@@ -55,7 +56,7 @@ def main(argv: list[str] | None = None) -> None:
         tiles = probe_tiles(bundle.cfg.tiles, width)
         cfg = EvalConfig(terrains=(TerrainType.TILT,), levels=(0,), episodes=args.episodes,
                          seed=args.seed, env=env_cfg, tiles=tiles)
-        (row,) = evaluate("go1", "built-in", "none",
+        (row,) = evaluate("go1", method_label(bundle.cfg), "none",
                           lambda env: make_controller(bundle, trainer, "none"), cfg)
         row = {"slot_base_m": width, "centerline_lookahead_m": args.centerline_lookahead, **row}
         rows.append(row)
