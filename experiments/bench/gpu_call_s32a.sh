@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # GPU call A of session 32 (prepared 2026-12-24): one machine start for two planned calls,
-# because starts were scarce this session (six calls without a machine by 10:11 UTC). First
+# because starts were scarce this session (seven calls without a machine by 10:11 UTC). First
 # gpu_call_s31c.sh with two update rows (remat_dots and remat_dots_dilated, ~150 s with the
 # decoder bench), then gpu_call_s10t.sh (the Go1 training) for the rest of CALL_S.
 # TRAIN_FLAGS as for gpu_call_s10t.sh.
