@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING, Annotated
 
 import tyro
 
+from viploco.enum_fields import coerce_enum
+
 if TYPE_CHECKING:  # pragma: no cover
     from viploco.model.state import ModelBatch
 
@@ -196,22 +198,8 @@ class InternalModelConfig:
     """Global-norm gradient clip."""
 
     def __post_init__(self) -> None:
-        if isinstance(self.chain_remat, str):
-            try:
-                object.__setattr__(self, "chain_remat", ChainRemat(self.chain_remat))
-            except ValueError as err:
-                raise ValueError(
-                    f"InternalModelConfig.chain_remat={self.chain_remat!r} is unknown; use "
-                    f"one of {[c.value for c in ChainRemat]}.") from err
-        if isinstance(self.objective, str):
-            try:
-                object.__setattr__(self, "objective", Objective(self.objective))
-            except ValueError as err:
-                choices = [o.value for o in Objective]
-                raise ValueError(
-                    f"InternalModelConfig.objective={self.objective!r} is unknown; "
-                    f"use one of {choices}."
-                ) from err
+        coerce_enum(self, "chain_remat", ChainRemat)
+        coerce_enum(self, "objective", Objective)
         for name in (
             "deter", "hidden", "stoch", "classes", "enc_layers", "enc_units", "cnn_depth",
             "cnn_kernel", "cnn_min_res", "head_layers", "head_units", "consistency_horizon",

@@ -123,6 +123,7 @@ import jax.numpy as jnp
 import tyro
 from flax import struct
 
+from viploco.enum_fields import coerce_enum
 from viploco.planning.constraints import ConstraintLimits, constraint_violation
 
 Params = Any
@@ -281,14 +282,7 @@ class MPPIConfig:
     fraction of its magnitude (0: always applied). See "Trust region"."""
 
     def __post_init__(self) -> None:
-        if isinstance(self.matmul_precision, str):
-            try:
-                object.__setattr__(self, "matmul_precision",
-                                   MatmulPrecision(self.matmul_precision))
-            except ValueError as err:
-                raise ValueError(
-                    f"MPPIConfig.matmul_precision={self.matmul_precision!r} is unknown; use one "
-                    f"of {[p.value for p in MatmulPrecision]}.") from err
+        coerce_enum(self, "matmul_precision", MatmulPrecision)
         ints = dict(horizon=1, iterations=1, num_samples=0, policy_samples=1, num_elites=1,
                     latent_samples=1, shift_steps=0)
         for name, low in ints.items():
