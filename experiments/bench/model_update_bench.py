@@ -23,7 +23,10 @@ everything, only matmul outputs, or nothing saved inside the scan body; fewer re
 stores in the forward chain, more recomputation in the backward one), and
 ``remat_dots_dilated`` (``remat_dots`` with the depth decoder's transposed convolutions in
 their pre-session-31 form, input-dilated as ``nn.ConvTranspose`` computes them: the
-same-card baseline of the sub-pixel form; ``depth_cnn_bench.py`` times them layer by layer).
+same-card baseline of the sub-pixel form; ``depth_cnn_bench.py`` times them layer by layer),
+``split`` (``remat_dots`` with ``chain_split_embedding``: the embedding's share of p^z's and
+p^x's first layers computed once before the chain), ``unroll4`` (``chain_unroll`` 4) and
+``split_unroll4`` (both).
 
 Run: ``python experiments/bench/model_update_bench.py --out DIR`` (defaults: paper sizes,
 the data sizes of ``--robot`` (Go1), batch 16 × 64 steps). Writes DIR/model_update.json and
@@ -122,13 +125,14 @@ def observe_sequence_noise_in_chain(params, prev_action, proprio, depth, is_firs
     return post, prior, im.ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
 
 
-def observe_sequence_remat(remat: im.ChainRemat):
+def observe_sequence_remat(remat: im.ChainRemat, **changes: Any):
     """The package's ``observe_sequence`` with ``InternalModelConfig.chain_remat`` set to
     ``remat`` (the scan body under ``jax.checkpoint``; on CPU, DOTS takes the forward
     chain's body from 137 to 64 fusions, mostly dynamic-update-slices of saved values, and
-    the backward one from 78 to 143)."""
+    the backward one from 78 to 143) and the other config fields in ``changes`` (e.g.
+    ``chain_split_embedding``, ``chain_unroll``)."""
     def observe(params, *args, **kwargs):
-        cfg = dataclasses.replace(params.cfg, chain_remat=remat)
+        cfg = dataclasses.replace(params.cfg, chain_remat=remat, **changes)
         return rssm.observe_sequence(params.replace(cfg=cfg), *args, **kwargs)
     return observe
 
@@ -138,7 +142,11 @@ VARIANTS = {"after_scan": rssm.observe_sequence, "in_scan": observe_sequence_in_
             "remat_none": observe_sequence_remat(im.ChainRemat.NONE),
             "remat_dots": observe_sequence_remat(im.ChainRemat.DOTS),
             "remat_nothing": observe_sequence_remat(im.ChainRemat.NOTHING),
-            "remat_dots_dilated": observe_sequence_remat(im.ChainRemat.DOTS)}
+            "remat_dots_dilated": observe_sequence_remat(im.ChainRemat.DOTS),
+            "split": observe_sequence_remat(im.ChainRemat.DOTS, chain_split_embedding=True),
+            "unroll4": observe_sequence_remat(im.ChainRemat.DOTS, chain_unroll=4),
+            "split_unroll4": observe_sequence_remat(im.ChainRemat.DOTS,
+                                                    chain_split_embedding=True, chain_unroll=4)}
 CONV_FORM = {"remat_dots_dilated": "dilated"}
 """The decoder's transposed-convolution form per variant (default ``subpixel``, the
 package's): ``remat_dots_dilated`` is ``remat_dots`` with the decoder as it was before

@@ -200,26 +200,51 @@ def test_chain_remat_changes_neither_values_nor_gradients(params, batch) -> None
     """``cfg.chain_remat`` only moves work between the forward and backward chains: the
     sequence's outputs and the gradient of a loss through the whole chain are the same with
     every setting (to float32 rounding: the recomputed step may fuse differently)."""
-    prev_action = jnp.concatenate([jnp.zeros_like(batch.action[:1]), batch.action[:-1]], 0)
-    key = jax.random.PRNGKey(3)
-
-    def loss(variables, remat):
-        p = params.replace(variables=variables,
-                           cfg=dataclasses.replace(params.cfg, chain_remat=remat))
-        post, prior, stats = observe_sequence(p, prev_action, batch.proprio, batch.depth,
-                                              batch.is_first, key)
-        return (jnp.sum(post.h ** 2) + jnp.sum(post.x * prior.x)
-                + jnp.sum(stats.post_logp * jnp.exp(stats.prior_logp)))
-
-    grad = jax.jit(jax.value_and_grad(loss), static_argnums=1)
-    ref_v, ref_g = grad(params.variables, ChainRemat.NONE)
+    grad = _chain_loss_grad(params, batch)
+    ref_v, ref_g = grad(params.variables, (("chain_remat", ChainRemat.NONE),))
     for remat in (ChainRemat.DOTS, ChainRemat.NOTHING):
-        v, g = grad(params.variables, remat)
+        v, g = grad(params.variables, (("chain_remat", remat),))
         np.testing.assert_allclose(v, ref_v, rtol=1e-5, err_msg=remat.value)
         for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(ref_g)):
             np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5, err_msg=remat.value)
     with pytest.raises(ValueError, match="chain_remat='all' is unknown"):
         InternalModelConfig(chain_remat="all")
+
+
+def _chain_loss_grad(params, batch):
+    """jit(value_and_grad) of a loss through the whole posterior chain, with the model
+    config's fields replaced by the static ``changes`` ((name, value) pairs)."""
+    prev_action = jnp.concatenate([jnp.zeros_like(batch.action[:1]), batch.action[:-1]], 0)
+    key = jax.random.PRNGKey(3)
+
+    def loss(variables, changes):
+        p = params.replace(variables=variables,
+                           cfg=dataclasses.replace(params.cfg, **dict(changes)))
+        post, prior, stats = observe_sequence(p, prev_action, batch.proprio, batch.depth,
+                                              batch.is_first, key)
+        return (jnp.sum(post.h ** 2) + jnp.sum(post.x * prior.x)
+                + jnp.sum(stats.post_logp * jnp.exp(stats.prior_logp)))
+
+    return jax.jit(jax.value_and_grad(loss), static_argnums=1)
+
+
+def test_split_embedding_and_unroll_change_neither_values_nor_gradients(params, batch
+                                                                        ) -> None:
+    """``cfg.chain_split_embedding`` (the embedding's share of p^z's and p^x's first layers
+    computed before the chain) and ``cfg.chain_unroll`` compute the same sequence outputs
+    and loss gradient (to float32 rounding: the first layers sum in another order), the
+    first layers' kernels included; a non-positive unroll is refused."""
+    grad = _chain_loss_grad(params, batch)
+    ref_v, ref_g = grad(params.variables, ())
+    v, g = grad(params.variables, (("chain_split_embedding", True), ("chain_unroll", 3)))
+    np.testing.assert_allclose(v, ref_v, rtol=1e-5)
+    leaves = jax.tree_util.tree_flatten_with_path(g)[0]
+    for (path, a), b in zip(leaves, jax.tree.leaves(ref_g)):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5,
+                                   err_msg=jax.tree_util.keystr(path))
+    assert np.abs(g["post_net"]["Dense_0"]["kernel"]).sum() > 0  # the split layer learns
+    with pytest.raises(ValueError, match="chain_unroll must be >= 1"):
+        InternalModelConfig(chain_unroll=0)
 
 
 def test_init_params_deterministic_per_key(params, cfg, dims) -> None:

@@ -188,6 +188,13 @@ class InternalModelConfig:
     gradients). DOTS: the chain's kernels per step 131 -> 73 and one update 50.7 -> 47.0 ms
     on an H200 (16 x 64, session 31, ``experiments/bench/model_update_bench.py``); NOTHING
     gave 50.8 ms."""
+    chain_split_embedding: bool = False
+    """The first layers of p^z and p^x read [h, e]; with this on, their e block (e @ W[deter:],
+    2,560 of the 3,072 input rows at paper sizes) runs once on the whole (T, B) sequence
+    before the update's chain, which then multiplies h alone (same parameters, same values
+    to float rounding; ``InternalModel.embedding_terms``)."""
+    chain_unroll: int = 1
+    """``unroll`` of the update's posterior scan (time steps per loop iteration; same values)."""
 
     # --- optimiser ----------------------------------------------------------
     lr: float = 1e-4
@@ -203,7 +210,7 @@ class InternalModelConfig:
         for name in (
             "deter", "hidden", "stoch", "classes", "enc_layers", "enc_units", "cnn_depth",
             "cnn_kernel", "cnn_min_res", "head_layers", "head_units", "consistency_horizon",
-            "imag_horizon",
+            "imag_horizon", "chain_unroll",
         ):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"InternalModelConfig.{name} must be >= 1, got "
