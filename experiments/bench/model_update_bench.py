@@ -36,8 +36,10 @@ prints a table.
 from __future__ import annotations
 
 import argparse
+import bisect
 import collections
 import dataclasses
+import gzip
 import os
 import re
 import shutil
@@ -207,6 +209,28 @@ def chain_kernel_names(text: str, t_len: int) -> tuple[set[str], set[str]]:
     return chain, every
 
 
+def ops_of_kernels(events: list[dict[str, Any]], threads: dict[tuple[int, int], str],
+                   kernels: list[dict[str, Any]], calls: int, top: int = 30
+                   ) -> dict[str, Any]:
+    """Which HLO instructions launched ``kernels``: the profiler's derived "XLA Ops" line of
+    the same device names the instruction running at each moment, so each kernel is
+    attributed to the op event whose interval holds the kernel's start. Returns the
+    ``top`` instructions by kernels per call, the kernels none covers, and the first
+    kernel's event arguments (what the trace records about it)."""
+    ops = sorted((float(e["ts"]), float(e["ts"]) + float(e["dur"]), e["name"])
+                 for e in events if e.get("ph") == "X" and "dur" in e
+                 and threads.get((e.get("pid"), e.get("tid")), "").endswith("XLA Ops"))
+    starts = [o[0] for o in ops]
+    counts: collections.Counter[str] = collections.Counter()
+    for k in kernels:
+        t = float(k["ts"])
+        i = bisect.bisect_right(starts, t) - 1
+        counts[ops[i][2] if i >= 0 and ops[i][1] >= t else "(no op)"] += 1
+    return {"kernels_per_call": len(kernels) / calls,
+            "by_op": [{"op": n, "per_call": c / calls} for n, c in counts.most_common(top)],
+            "first_args": kernels[0].get("args", {}) if kernels else {}}
+
+
 def profile_update(compiled, args_fn, updates: int, t_len: int, text: str) -> dict[str, Any]:
     """Trace ``updates`` calls of a compiled update (``args_fn(i)`` gives call i's
     arguments) and split the device time: kernels named like an instruction of the T-step
@@ -222,7 +246,8 @@ def profile_update(compiled, args_fn, updates: int, t_len: int, text: str) -> di
         events = _trace_events(tdir)
     finally:
         shutil.rmtree(tdir, ignore_errors=True)
-    kern = device_kernels(events, device_threads(events))
+    threads = device_threads(events)
+    kern = device_kernels(events, threads)
     by_name = kernels_by_name(kern)
     split = collections.Counter()
     for name, durs in by_name.items():
@@ -245,6 +270,8 @@ def profile_update(compiled, args_fn, updates: int, t_len: int, text: str) -> di
         "device_busy_ms_per_update": stats["busy_ms"],
         "median_kernel_us": stats["median_us"],
         "split": dict(split),
+        "memcpy_by_op": ops_of_kernels(events, threads,
+                                       [e for e in kern if "memcpy" in e["name"]], updates),
         "top_kernels": [{"name": k[:120], "per_update": len(v) / updates,
                          "mean_us": statistics.fmean(v),
                          "ms_per_update": sum(v) / updates / 1e3,
@@ -290,7 +317,7 @@ def measure(variant: str, params, opt_state, batch, repeats: int, profile: int =
         "chain_bodies": bodies,
         "loss": float(out[2]["model/loss"]),
         **({"profile": prof} if prof else {}),
-    }
+    }, text
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -309,6 +336,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--profile", type=int, default=0, metavar="N",
                     help="also trace N updates (jax.profiler) and split the device time "
                          "into the T-step chains and the batched work (GPU)")
+    ap.add_argument("--save-hlo", action="store_true",
+                    help="also write each variant's optimised HLO (<variant>.hlo.txt.gz)")
     ap.add_argument("--out", default=None, help="folder for model_update.json")
     args = ap.parse_args(argv)
     args.variants = check_choices(ap, args.variants, list(VARIANTS), "--variants")
@@ -336,7 +365,12 @@ def main() -> None:
     out = Path(args.out) / "model_update.json" if args.out else None
     rows = []
     for v in args.variants:
-        rows.append(measure(v, params, opt_state, batch, args.repeats, args.profile))
+        row, text = measure(v, params, opt_state, batch, args.repeats, args.profile)
+        rows.append(row)
+        if args.save_hlo and out is not None:  # the optimised module, to read the kernels
+            out.parent.mkdir(parents=True, exist_ok=True)
+            with gzip.open(out.parent / f"{v}.hlo.txt.gz", "wt") as fh:
+                fh.write(text)
         # after every row, so a step stopped at its limit keeps what finished
         write_json(rows, out, meta)
     print_table(rows, ["variant", "ms_per_update", "kernels_per_update", "kernels_in_chain",
@@ -355,6 +389,10 @@ def main() -> None:
         for t in p["top_kernels"]:
             print(f"  {t['name'][:64]:64s} {t['per_update']:8.1f} {t['mean_us']:8.2f} "
                   f"{t['ms_per_update']:7.3f} {t['in_chain']}")
+        mc = p["memcpy_by_op"]
+        print(f"  memcpy kernels per update {mc['kernels_per_call']:.0f}, by HLO op:")
+        for o in mc["by_op"][:15]:
+            print(f"    {o['op'][:70]:70s} {o['per_call']:8.1f}")
 
 if __name__ == "__main__":
     main()
