@@ -1,4 +1,6 @@
 #!/usr/bin/env bash
+# Ran in session 35 (H200, code 69e9db0): item 1 whole, item 2's default row only (the call's
+# limit stopped the second variant). The split option is gone since; kept as the record.
 # GPU call A of session 35 (prepared 2026-12-24): two levers on the internal-model update
 # and where the training iteration's time goes.
 # 1. model_update_bench.py, paper sizes, 16 x 64, one process: remat_dots (the default),

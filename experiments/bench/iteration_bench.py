@@ -4,9 +4,8 @@ internal-model updates), timed in one process per call, one row per variant of t
 Why: ``viploco-train`` reports its rate per iteration, but two configs can only be compared
 as ratios on one card in one process. Variants: ``default`` (the config of ``--preset`` and
 ``--flags``: the paper's 10 model updates) and ``updates5`` (the same with
-``--train.model-updates 5``, the measured faster setting of the README), ``split``
-(``--model.chain-split-embedding``: the embedding's share of p^z's and p^x's first layers
-before the update's chain) and ``split_unroll4`` (also ``--model.chain-unroll 4``).
+``--train.model-updates 5``, the measured faster setting of the README) and ``unroll1``
+(``--model.chain-unroll 1``: the update's chain as before session 35).
 
 Rows: ``s_per_iteration`` (median of ``--iterations`` timed iterations, after the model
 updates have started), ``env_steps_per_s`` (envs × steps per env / that),
@@ -45,8 +44,7 @@ from viploco.cli.train import parse_args as train_args
 from viploco.training.trainer import Trainer
 
 VARIANTS = {"default": [], "updates5": ["--train.model-updates", "5"],
-            "split": ["--model.chain-split-embedding"],
-            "split_unroll4": ["--model.chain-split-embedding", "--model.chain-unroll", "4"]}
+            "unroll1": ["--model.chain-unroll", "1"]}
 
 
 def stream_overlap(kernels: list[dict[str, Any]], threads: dict[tuple[int, int], str],

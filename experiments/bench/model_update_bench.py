@@ -24,9 +24,11 @@ stores in the forward chain, more recomputation in the backward one), and
 ``remat_dots_dilated`` (``remat_dots`` with the depth decoder's transposed convolutions in
 their pre-session-31 form, input-dilated as ``nn.ConvTranspose`` computes them: the
 same-card baseline of the sub-pixel form; ``depth_cnn_bench.py`` times them layer by layer),
-``split`` (``remat_dots`` with ``chain_split_embedding``: the embedding's share of p^z's and
-p^x's first layers computed once before the chain), ``unroll4`` (``chain_unroll`` 4) and
-``split_unroll4`` (both).
+``unroll1`` and ``unroll4`` (``remat_dots`` with ``InternalModelConfig.chain_unroll`` 1, the
+form before session 35, or 4, the default since). ``remat_*`` take ``chain_unroll`` from the
+config (4). Session 35 also timed ``split``: p^z's and p^x's first layers with their
+embedding block computed before the chain (20.2 ms against 23.0 at unroll 1, 20.1 with
+unroll 4 against 19.4 without it); it is gone (NOTES, session 35).
 
 Run: ``python experiments/bench/model_update_bench.py --out DIR`` (defaults: paper sizes,
 the data sizes of ``--robot`` (Go1), batch 16 × 64 steps). Writes DIR/model_update.json and
@@ -132,7 +134,7 @@ def observe_sequence_remat(remat: im.ChainRemat, **changes: Any):
     ``remat`` (the scan body under ``jax.checkpoint``; on CPU, DOTS takes the forward
     chain's body from 137 to 64 fusions, mostly dynamic-update-slices of saved values, and
     the backward one from 78 to 143) and the other config fields in ``changes`` (e.g.
-    ``chain_split_embedding``, ``chain_unroll``)."""
+    ``chain_unroll``)."""
     def observe(params, *args, **kwargs):
         cfg = dataclasses.replace(params.cfg, chain_remat=remat, **changes)
         return rssm.observe_sequence(params.replace(cfg=cfg), *args, **kwargs)
@@ -145,10 +147,8 @@ VARIANTS = {"after_scan": rssm.observe_sequence, "in_scan": observe_sequence_in_
             "remat_dots": observe_sequence_remat(im.ChainRemat.DOTS),
             "remat_nothing": observe_sequence_remat(im.ChainRemat.NOTHING),
             "remat_dots_dilated": observe_sequence_remat(im.ChainRemat.DOTS),
-            "split": observe_sequence_remat(im.ChainRemat.DOTS, chain_split_embedding=True),
-            "unroll4": observe_sequence_remat(im.ChainRemat.DOTS, chain_unroll=4),
-            "split_unroll4": observe_sequence_remat(im.ChainRemat.DOTS,
-                                                    chain_split_embedding=True, chain_unroll=4)}
+            "unroll1": observe_sequence_remat(im.ChainRemat.DOTS, chain_unroll=1),
+            "unroll4": observe_sequence_remat(im.ChainRemat.DOTS, chain_unroll=4)}
 CONV_FORM = {"remat_dots_dilated": "dilated"}
 """The decoder's transposed-convolution form per variant (default ``subpixel``, the
 package's): ``remat_dots_dilated`` is ``remat_dots`` with the decoder as it was before

@@ -228,21 +228,20 @@ def _chain_loss_grad(params, batch):
     return jax.jit(jax.value_and_grad(loss), static_argnums=1)
 
 
-def test_split_embedding_and_unroll_change_neither_values_nor_gradients(params, batch
-                                                                        ) -> None:
-    """``cfg.chain_split_embedding`` (the embedding's share of p^z's and p^x's first layers
-    computed before the chain) and ``cfg.chain_unroll`` compute the same sequence outputs
-    and loss gradient (to float32 rounding: the first layers sum in another order), the
-    first layers' kernels included; a non-positive unroll is refused."""
+def test_chain_unroll_changes_neither_values_nor_gradients(params, batch) -> None:
+    """``cfg.chain_unroll`` (time steps per loop iteration of the chain) computes the same
+    sequence outputs and loss gradient as one step per iteration (to float32 rounding),
+    also when it does not divide T; a non-positive unroll is refused."""
     grad = _chain_loss_grad(params, batch)
-    ref_v, ref_g = grad(params.variables, ())
-    v, g = grad(params.variables, (("chain_split_embedding", True), ("chain_unroll", 3)))
-    np.testing.assert_allclose(v, ref_v, rtol=1e-5)
-    leaves = jax.tree_util.tree_flatten_with_path(g)[0]
-    for (path, a), b in zip(leaves, jax.tree.leaves(ref_g)):
-        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5,
-                                   err_msg=jax.tree_util.keystr(path))
-    assert np.abs(g["post_net"]["Dense_0"]["kernel"]).sum() > 0  # the split layer learns
+    ref_v, ref_g = grad(params.variables, (("chain_unroll", 1),))
+    assert params.cfg.chain_unroll == 4  # the default
+    for unroll in (4, 3):
+        v, g = grad(params.variables, (("chain_unroll", unroll),))
+        np.testing.assert_allclose(v, ref_v, rtol=1e-5)
+        leaves = jax.tree_util.tree_flatten_with_path(g)[0]
+        for (path, a), b in zip(leaves, jax.tree.leaves(ref_g)):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5,
+                                       err_msg=f"unroll {unroll} {jax.tree_util.keystr(path)}")
     with pytest.raises(ValueError, match="chain_unroll must be >= 1"):
         InternalModelConfig(chain_unroll=0)
 

@@ -188,13 +188,11 @@ class InternalModelConfig:
     gradients). DOTS: the chain's kernels per step 131 -> 73 and one update 50.7 -> 47.0 ms
     on an H200 (16 x 64, session 31, ``experiments/bench/model_update_bench.py``); NOTHING
     gave 50.8 ms."""
-    chain_split_embedding: bool = False
-    """The first layers of p^z and p^x read [h, e]; with this on, their e block (e @ W[deter:],
-    2,560 of the 3,072 input rows at paper sizes) runs once on the whole (T, B) sequence
-    before the update's chain, which then multiplies h alone (same parameters, same values
-    to float rounding; ``InternalModel.embedding_terms``)."""
-    chain_unroll: int = 1
-    """``unroll`` of the update's posterior scan (time steps per loop iteration; same values)."""
+    chain_unroll: int = 4
+    """Time steps per loop iteration of the update's posterior scan (``lax.scan``'s
+    ``unroll``; same values and gradients). 4: one update (paper sizes, 16 x 64) 23.0 -> 19.4
+    ms on an H200, and its 1,684 ``memcpy32_post`` kernels gone (session 35,
+    ``experiments/bench/model_update_bench.py``); 1 was the form before."""
 
     # --- optimiser ----------------------------------------------------------
     lr: float = 1e-4

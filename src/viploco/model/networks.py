@@ -33,41 +33,16 @@ def _inverse_softplus(y: float) -> float:
     return math.log(math.expm1(y))
 
 
-class _LeadingRowsDense(nn.Module):
-    """``nn.Dense(features, use_bias=False)`` (same parameter name, shape and initialiser)
-    that may multiply only the kernel's leading rows: with ``in_features`` larger than the
-    input's width, ``x`` is the first block of a longer input whose remaining blocks'
-    product ``add`` (``rest @ kernel[x.shape[-1]:]``) was computed elsewhere."""
-
-    features: int
-
-    @nn.compact
-    def __call__(self, x: Array, in_features: int | None = None, add: Array | None = None
-                 ) -> Array:
-        rows = x.shape[-1] if in_features is None else in_features
-        kernel = self.param("kernel", nn.initializers.lecun_normal(), (rows, self.features))
-        y = x @ kernel[: x.shape[-1]] if rows != x.shape[-1] else x @ kernel
-        return y if add is None else y + add
-
-
 class MLP(nn.Module):
-    """``layers`` x (Dense -> LayerNorm -> SiLU).
-
-    ``in_features`` / ``add``: the first layer's input is longer than ``x`` (its first
-    block), and ``add`` is the product of the rest with the first kernel's remaining rows
-    (:class:`_LeadingRowsDense`); see ``InternalModel.embedding_terms``."""
+    """``layers`` x (Dense -> LayerNorm -> SiLU)."""
 
     layers: int
     units: int
 
     @nn.compact
-    def __call__(self, x: Array, in_features: int | None = None, add: Array | None = None
-                 ) -> Array:
-        for i in range(self.layers):
-            if i == 0:
-                x = _LeadingRowsDense(self.units, name="Dense_0")(x, in_features, add)
-            else:
-                x = nn.Dense(self.units, use_bias=False, name=f"Dense_{i}")(x)
+    def __call__(self, x: Array) -> Array:
+        for _ in range(self.layers):
+            x = nn.Dense(self.units, use_bias=False)(x)
             x = nn.silu(nn.LayerNorm()(x))
         return x
 
@@ -317,38 +292,10 @@ class InternalModel(nn.Module):
         """p^z(z | e, h): -> (..., stoch, classes) log-probabilities."""
         return self._logp(self.post_out(self.post_net(jnp.concatenate([h, embed], -1))))
 
-    def embedding_terms(self, embed: Array) -> tuple[Array, Array]:
-        """The embedding's share of the first layers of p^z and p^x, which read [h, e]:
-        (e @ W_post[deter:], e @ W_est[deter:]), (..., hidden) and (..., head_units).
-        With them, :meth:`posterior_logp_from_term` and :meth:`estimate_x_from_term` give
-        what :meth:`posterior_logp` and :meth:`estimate_x` give (to float rounding) while
-        multiplying only h: ``observe_sequence`` computes the terms for a whole sequence
-        at once before its chain (``InternalModelConfig.chain_split_embedding``)."""
-        d = self.cfg.deter
-        p = self.variables["params"]
-        return (embed @ p["post_net"]["Dense_0"]["kernel"][d:],
-                embed @ p["estimator_net"]["Dense_0"]["kernel"][d:])
-
-    def _first_rows(self, net: str) -> int:
-        return self.variables["params"][net]["Dense_0"]["kernel"].shape[0]
-
-    def posterior_logp_from_term(self, h: Array, term: Array) -> Array:
-        """:meth:`posterior_logp` from h and the embedding's term (:meth:`embedding_terms`)."""
-        feat = self.post_net(h, self._first_rows("post_net"), term)
-        return self._logp(self.post_out(feat))
-
     # --- kinodynamic state --------------------------------------------------
     def estimate_x(self, h: Array, embed: Array) -> Array:
         """p^x(e, h): (..., dx) posterior x, its anchored entries 0 (``frames``)."""
-        return self._x_from_out(
-            self.estimator_out(self.estimator_net(jnp.concatenate([h, embed], -1))))
-
-    def estimate_x_from_term(self, h: Array, term: Array) -> Array:
-        """:meth:`estimate_x` from h and the embedding's term (:meth:`embedding_terms`)."""
-        return self._x_from_out(self.estimator_out(
-            self.estimator_net(h, self._first_rows("estimator_net"), term)))
-
-    def _x_from_out(self, out: Array) -> Array:
+        out = self.estimator_out(self.estimator_net(jnp.concatenate([h, embed], -1)))
         x = jnp.concatenate([jnp.zeros(out.shape[:-1] + (2,), out.dtype), out], -1)
         return without_anchored(x, anchored_mask(self.cfg, self.dims))
 

@@ -122,25 +122,23 @@ def _posterior_step(
     params: InternalModelParams,
     prev_state: ModelState,
     prev_action: Array,
-    embedding: Array | tuple[Array, Array],
+    embedding: Array,
     is_first: Array,
     post_gumbel: Array,
 ) -> tuple[ModelState, ModelState, Array]:
     """The recurrent part of a posterior step: reset, GRU, p^z sampled with the Gumbel
     noise ``post_gumbel`` (B, stoch, classes) (:func:`prior_noise` of the step's posterior
-    key), p^x. ``embedding`` is e (B, E), or the pair of its terms in p^z's and p^x's first
-    layers (``InternalModel.embedding_terms``), which give the same values. Returns the posterior, the (reset) previous state the step started from and
+    key), p^x. Returns the posterior, the (reset) previous state the step started from and
     the posterior log-probs (B, stoch, classes)."""
     prev_state, prev_action = _reset(params, prev_state, prev_action, is_first)
     h = _apply(params, InternalModel.step_deter, prev_state.h, prev_state.z, prev_state.x,
                prev_action)
-    if isinstance(embedding, tuple):  # the embedding's terms (InternalModel.embedding_terms)
-        post_logp = _apply(params, InternalModel.posterior_logp_from_term, h, embedding[0])
-        x = _apply(params, InternalModel.estimate_x_from_term, h, embedding[1])
-    else:
-        post_logp = _apply(params, InternalModel.posterior_logp, h, embedding)
-        x = _apply(params, InternalModel.estimate_x, h, embedding)
-    post = ModelState(h=h, z=sample_straight_through_gumbel(post_gumbel, post_logp), x=x)
+    post_logp = _apply(params, InternalModel.posterior_logp, h, embedding)
+    post = ModelState(
+        h=h,
+        z=sample_straight_through_gumbel(post_gumbel, post_logp),
+        x=_apply(params, InternalModel.estimate_x, h, embedding),
+    )
     return post, prev_state, post_logp
 
 
@@ -232,13 +230,9 @@ def observe_sequence(
         post, prev_state, post_logp = _posterior_step(params, state, act, emb, first, gumbel)
         return post, (post, prev_state.x, post_logp)
 
-    # With cfg.chain_split_embedding the embedding's share of p^z's and p^x's first layers
-    # is one (T, B) product here, and the chain multiplies h alone.
-    chain_emb = (_apply(params, InternalModel.embedding_terms, embeddings)
-                 if params.cfg.chain_split_embedding else embeddings)
     body = _REMAT[params.cfg.chain_remat](body)
     _, (post, prev_x, post_logp) = jax.lax.scan(
-        body, start, (prev_action, chain_emb, is_first, noise(k_post)),
+        body, start, (prev_action, embeddings, is_first, noise(k_post)),
         unroll=params.cfg.chain_unroll)
     prior, prior_logp = _prior_heads(params, post.h, prev_x, noise(k_prior))
     return post, prior, ObserveStats(post_logp=post_logp, prior_logp=prior_logp)

@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# GPU call A of session 36 (prepared 2026-12-24 in session 35): the training iteration with
+# the update's chain unrolled 4 steps per loop iteration (the default since session 35)
+# against the form before (--model.chain-unroll 1), s32a's five options, one process
+# (iteration_bench.py: 10 timed iterations each, 2 traced for top_kernels). Session 35
+# measured one update 23.0 -> 19.4 ms on an H200 (model_update_bench.py) but ran out of
+# time for this iteration pair.
+# Run as: CALL_S=330 timeout 340 bash experiments/bench/gpu_call_s36a.sh 2>&1 | tee $OUT/log.txt
+#   (carry .whl). Comes back as $OUT/results.tar.
+set -u
+source experiments/bench/gpu_setup.sh || exit 1
+CALL_S=${CALL_S:-330}
+FIVE="--model.x-stop-gradient --model.estimator-zero-init --model.estimator-nominal-bias \
+--model.com-loss-normalized --model.prior-semi-implicit"
+run $((CALL_S - 10)) python3 experiments/bench/iteration_bench.py --flags "$FIVE" \
+  --variants default,unroll1 --iterations 10 --trace 2 --out $OUT/bench/iteration_s36
+tar tf $OUT/results.tar; echo "=== $(date +%T) done"
