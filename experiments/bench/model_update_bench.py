@@ -215,7 +215,8 @@ def ops_of_kernels(events: list[dict[str, Any]], threads: dict[tuple[int, int], 
     """Which HLO instructions launched ``kernels``: the profiler's derived "XLA Ops" line of
     the same device names the instruction running at each moment, so each kernel is
     attributed to the op event whose interval holds the kernel's start. Returns the
-    ``top`` instructions by kernels per call, the kernels none covers, and the first
+    ``top`` instructions by kernels per call, the kernels none covers, the number of op
+    events the trace has (0: no such line, so every kernel is "(no op)") and the first
     kernel's event arguments (what the trace records about it)."""
     ops = sorted((float(e["ts"]), float(e["ts"]) + float(e["dur"]), e["name"])
                  for e in events if e.get("ph") == "X" and "dur" in e
@@ -226,7 +227,7 @@ def ops_of_kernels(events: list[dict[str, Any]], threads: dict[tuple[int, int], 
         t = float(k["ts"])
         i = bisect.bisect_right(starts, t) - 1
         counts[ops[i][2] if i >= 0 and ops[i][1] >= t else "(no op)"] += 1
-    return {"kernels_per_call": len(kernels) / calls,
+    return {"kernels_per_call": len(kernels) / calls, "op_events": len(ops),
             "by_op": [{"op": n, "per_call": c / calls} for n, c in counts.most_common(top)],
             "first_args": kernels[0].get("args", {}) if kernels else {}}
 
@@ -390,7 +391,8 @@ def main() -> None:
             print(f"  {t['name'][:64]:64s} {t['per_update']:8.1f} {t['mean_us']:8.2f} "
                   f"{t['ms_per_update']:7.3f} {t['in_chain']}")
         mc = p["memcpy_by_op"]
-        print(f"  memcpy kernels per update {mc['kernels_per_call']:.0f}, by HLO op:")
+        print(f"  memcpy kernels per update {mc['kernels_per_call']:.0f}, by HLO op "
+              f"({mc['op_events']} op events in the trace):")
         for o in mc["by_op"][:15]:
             print(f"    {o['op'][:70]:70s} {o['per_call']:8.1f}")
 

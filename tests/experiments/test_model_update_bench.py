@@ -26,7 +26,7 @@ def test_kernels_are_attributed_to_the_op_that_holds_their_start():
     kernels = [_e(7, 1, 2, "memcpy32_post", correlation_id=5), _e(7, 21, 2, "memcpy32_post"),
                _e(7, 45, 2, "memcpy32_post"), _e(7, 33, 2, "memcpy32_post")]  # 33: no op
     r = mub.ops_of_kernels(events + kernels, threads, kernels, calls=2)
-    assert r["kernels_per_call"] == 2.0
+    assert r["kernels_per_call"] == 2.0 and r["op_events"] == 3
     assert r["by_op"] == [{"op": "copy.1", "per_call": 1.0}, {"op": "dus.2", "per_call": 0.5},
                           {"op": "(no op)", "per_call": 0.5}]
     assert r["first_args"] == {"correlation_id": 5}
