@@ -24,8 +24,9 @@ stores in the forward chain, more recomputation in the backward one), and
 ``remat_dots_dilated`` (``remat_dots`` with the depth decoder's transposed convolutions in
 their pre-session-31 form, input-dilated as ``nn.ConvTranspose`` computes them: the
 same-card baseline of the sub-pixel form; ``depth_cnn_bench.py`` times them layer by layer),
-``unroll1`` and ``unroll4`` (``remat_dots`` with ``InternalModelConfig.chain_unroll`` 1, the
-form before session 35, or 4, the default since). ``remat_*`` take ``chain_unroll`` from the
+``unroll1``, ``unroll4``, ``unroll8`` and ``unroll16`` (``remat_dots`` with
+``InternalModelConfig.chain_unroll`` 1, the form before session 35, 4, the default since,
+8 or 16). ``remat_*`` take ``chain_unroll`` from the
 config (4). Session 35 also timed ``split``: p^z's and p^x's first layers with their
 embedding block computed before the chain (20.2 ms against 23.0 at unroll 1, 20.1 with
 unroll 4 against 19.4 without it); it is gone (NOTES, session 35).
@@ -148,7 +149,9 @@ VARIANTS = {"after_scan": rssm.observe_sequence, "in_scan": observe_sequence_in_
             "remat_nothing": observe_sequence_remat(im.ChainRemat.NOTHING),
             "remat_dots_dilated": observe_sequence_remat(im.ChainRemat.DOTS),
             "unroll1": observe_sequence_remat(im.ChainRemat.DOTS, chain_unroll=1),
-            "unroll4": observe_sequence_remat(im.ChainRemat.DOTS, chain_unroll=4)}
+            "unroll4": observe_sequence_remat(im.ChainRemat.DOTS, chain_unroll=4),
+            "unroll8": observe_sequence_remat(im.ChainRemat.DOTS, chain_unroll=8),
+            "unroll16": observe_sequence_remat(im.ChainRemat.DOTS, chain_unroll=16)}
 CONV_FORM = {"remat_dots_dilated": "dilated"}
 """The decoder's transposed-convolution form per variant (default ``subpixel``, the
 package's): ``remat_dots_dilated`` is ``remat_dots`` with the decoder as it was before
