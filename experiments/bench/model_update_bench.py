@@ -26,8 +26,8 @@ their pre-session-31 form, input-dilated as ``nn.ConvTranspose`` computes them: 
 same-card baseline of the sub-pixel form; ``depth_cnn_bench.py`` times them layer by layer),
 ``unroll1``, ``unroll4``, ``unroll8`` and ``unroll16`` (``remat_dots`` with
 ``InternalModelConfig.chain_unroll`` 1, the form before session 35, 4, the default since,
-8 or 16). ``remat_*`` take ``chain_unroll`` from the
-config (4). Session 35 also timed ``split``: p^z's and p^x's first layers with their
+8 or 16; ``remat_*`` take ``chain_unroll`` from the config). ``kernels_in_chain`` counts
+the bodies of the loops that run T / unroll times, i.e. per unrolled trip. Session 35 also timed ``split``: p^z's and p^x's first layers with their
 embedding block computed before the chain (20.2 ms against 23.0 at unroll 1, 20.1 with
 unroll 4 against 19.4 without it); it is gone (NOTES, session 35).
 
@@ -139,6 +139,7 @@ def observe_sequence_remat(remat: im.ChainRemat, **changes: Any):
     def observe(params, *args, **kwargs):
         cfg = dataclasses.replace(params.cfg, chain_remat=remat, **changes)
         return rssm.observe_sequence(params.replace(cfg=cfg), *args, **kwargs)
+    observe.chain_unroll = changes.get("chain_unroll")  # None: the config's
     return observe
 
 
@@ -235,13 +236,20 @@ def ops_of_kernels(events: list[dict[str, Any]], threads: dict[tuple[int, int], 
             "first_args": kernels[0].get("args", {}) if kernels else {}}
 
 
-def profile_update(compiled, args_fn, updates: int, t_len: int, text: str) -> dict[str, Any]:
+def chain_trips(t_len: int, unroll: int) -> int:
+    """Trips of the chain's while loops: T steps, ``unroll`` per trip (lax.scan runs the
+    remainder of T / unroll outside the loop)."""
+    return t_len // unroll
+
+
+def profile_update(compiled, args_fn, updates: int, t_len: int, text: str,
+                   trips: int | None = None) -> dict[str, Any]:
     """Trace ``updates`` calls of a compiled update (``args_fn(i)`` gives call i's
     arguments) and split the device time: kernels named like an instruction of the T-step
     chains, library kernels (GEMMs, convolutions: cuBLAS / cuDNN / CUTLASS names) split by
     whether they run a multiple of T times per update, and the rest (the batched work over
     all B x T frames, the optimiser). Also the top kernels by time per update."""
-    chain_names, every = chain_kernel_names(text, t_len)
+    chain_names, every = chain_kernel_names(text, t_len if trips is None else trips)
     tdir = tempfile.mkdtemp(prefix="model_update_trace_")
     try:
         with jax.profiler.trace(tdir, create_perfetto_trace=True):
@@ -286,6 +294,8 @@ def profile_update(compiled, args_fn, updates: int, t_len: int, text: str) -> di
 def measure(variant: str, params, opt_state, batch, repeats: int, profile: int = 0
             ) -> dict[str, Any]:
     t_len = batch.is_first.shape[0]
+    unroll = getattr(VARIANTS[variant], "chain_unroll", None) or params.cfg.chain_unroll
+    trips = chain_trips(t_len, unroll)
     model_losses.observe_sequence = VARIANTS[variant]  # what model_loss calls
     networks.subpixel_conv_transpose = FORMS[CONV_FORM.get(variant, "subpixel")]
     try:
@@ -306,11 +316,11 @@ def measure(variant: str, params, opt_state, batch, repeats: int, profile: int =
             times.append(time.perf_counter() - t0)
         prof = (profile_update(compiled,
                                lambda i: (params, opt_state, batch, jax.random.PRNGKey(100 + i)),
-                               profile, t_len, text) if profile else None)
+                               profile, t_len, text, trips) if profile else None)
     finally:
         model_losses.observe_sequence = rssm.observe_sequence
         networks.subpixel_conv_transpose = FORMS["subpixel"]
-    bodies = chain_bodies(census, t_len)  # forward and backward chain
+    bodies = chain_bodies(census, trips)  # forward and backward chain
     return {
         "variant": variant,
         "ms_per_update": 1e3 * statistics.median(times),

@@ -31,3 +31,10 @@ def test_kernels_are_attributed_to_the_op_that_holds_their_start():
                           {"op": "(no op)", "per_call": 0.5}]
     assert r["first_args"] == {"correlation_id": 5}
     assert mub.ops_of_kernels(events, threads, [], calls=1)["by_op"] == []
+
+
+def test_chain_trips_count_unrolled_iterations():
+    assert mub.chain_trips(64, 1) == 64 and mub.chain_trips(64, 4) == 16
+    assert mub.chain_trips(6, 4) == 1  # lax.scan runs the remaining 2 steps after the loop
+    assert mub.VARIANTS["unroll8"].chain_unroll == 8
+    assert mub.VARIANTS["remat_dots"].chain_unroll is None  # the config's
