@@ -14,9 +14,7 @@ set -u
 source experiments/bench/gpu_setup.sh || exit 1
 CALL_S=${CALL_S:-450}
 START=$SECONDS
-FIVE="--model.x-stop-gradient --model.estimator-zero-init --model.estimator-nominal-bias \
---model.com-loss-normalized --model.prior-semi-implicit"
-run 300 python3 experiments/bench/iteration_bench.py --flags "$FIVE" \
+run 300 python3 experiments/bench/iteration_bench.py --flags "$S32A_FLAGS" \
   --variants default,unroll1 --iterations 10 --trace 2 --out $OUT/bench/iteration_s36
 LEFT=$((CALL_S - (SECONDS - START) - 10))
 if [ $LEFT -ge 90 ]; then

@@ -29,6 +29,9 @@ mkdir -p $OUT/bench
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 python3 -c "import jax, mujoco; from mujoco import mjx; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__)" 2>&1 | grep -v -i "warp"
 B="python3 -m viploco.cli.bench"
+# S32A_FLAGS: the five model options of the default Go1 training since session 32 (s32a)
+S32A_FLAGS="--model.x-stop-gradient --model.estimator-zero-init --model.estimator-nominal-bias \
+--model.com-loss-normalized --model.prior-semi-implicit"
 # sweep: move finished benchmark outputs (files and folders) from $OUT/bench into
 # $OUT/results.tar
 sweep() {
