@@ -23,11 +23,8 @@ go1_policy
 E="python3 -m viploco.cli.eval --robot go1 --preset paper --episodes 20 $CK ${EVAL_FLAGS:-}"
 TAG=${LEVELS/-/_}
 LEFT=$((CALL_S - (SECONDS - START) - 20))
-# The MPPI arm writes its results only at its end: an arm cut by its limit returns nothing
-# (session 35: 3 levels in 258 s). ~70 s per level of 120 robots on an H200 plus ~60 s of
-# process start and compilation (session 35: 342 s for 5 levels).
-NLEV=$(( ${LEVELS#*-} - ${LEVELS%-*} + 1 ))
-NEED=$((70 * NLEV + 60))
+# An MPPI arm cut by its limit returns nothing (session 35: 3 levels in 258 s): skip it.
+NEED=$(mppi_seconds $LEVELS)
 if [ $LEFT -lt $NEED ]; then
   echo "=== skipped: MPPI on levels $LEVELS needs ~$NEED s, $LEFT s left (fewer LEVELS or more CALL_S)"
 else

@@ -47,6 +47,10 @@ keep_eval() { [ -d "$1" ] && tar rf $OUT/results.tar --exclude="trace_*_L[1-9].n
 # mppi_levels SECONDS: the levels 0-k that a 600-robot MPPI evaluation of the paper protocol
 # finishes in that time (0-4 ~400 s, 0-2 ~280 s, 0-1 ~200 s, 0 ~150 s)
 mppi_levels() { if [ $1 -ge 400 ]; then echo 0-4; elif [ $1 -ge 280 ]; then echo 0-2; elif [ $1 -ge 200 ]; then echo 0-1; else echo 0; fi; }
+# mppi_seconds LEVELS (a-b or a): the seconds such an evaluation needs on an H200, ~70 s per
+# level of 120 robots plus ~60 s of process start and compilation (session 35: 342 s for
+# levels 0-4). Its results are written only at its end, so a run cut short returns nothing.
+mppi_seconds() { echo $(( 70 * (${1#*-} - ${1%-*} + 1) + 60 )); }
 # go1_policy: sets CK to the viploco-eval option for the Go1 policy that gpu_call_s10t.sh
 # trained on this warm machine (/tmp/run_go1/policy), unpacking POLICY_TAR (a carried
 # policy.tar of that script) there first when the folder is missing; CK is empty (the

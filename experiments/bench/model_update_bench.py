@@ -143,6 +143,9 @@ def observe_sequence_remat(remat: im.ChainRemat, **changes: Any):
     return observe
 
 
+observe_sequence_in_scan.chain_unroll = 1  # its own scans: one step per loop iteration
+observe_sequence_noise_in_chain.chain_unroll = 1
+
 VARIANTS = {"after_scan": rssm.observe_sequence, "in_scan": observe_sequence_in_scan,
             "noise_in_chain": observe_sequence_noise_in_chain,
             "remat_none": observe_sequence_remat(im.ChainRemat.NONE),

@@ -38,3 +38,4 @@ def test_chain_trips_count_unrolled_iterations():
     assert mub.chain_trips(6, 4) == 1  # lax.scan runs the remaining 2 steps after the loop
     assert mub.VARIANTS["unroll8"].chain_unroll == 8
     assert mub.VARIANTS["remat_dots"].chain_unroll is None  # the config's
+    assert mub.VARIANTS["in_scan"].chain_unroll == 1  # the bench's own one-step scans
