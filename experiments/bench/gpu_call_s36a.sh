@@ -8,16 +8,16 @@
 # Then, with the time left, one update at unroll 1, 4, 8 and 16 (model_update_bench.py, one
 # process): do more steps per loop iteration remove more of the ~3.7 ms per update that the
 # device sat idle at unroll 4 (wall 19.4 ms, busy 15.7)?
-# Run as: CALL_S=450 timeout 460 bash experiments/bench/gpu_call_s36a.sh 2>&1 | tee $OUT/log.txt
+# Run as: CALL_S=460 timeout 470 bash experiments/bench/gpu_call_s36a.sh 2>&1 | tee $OUT/log.txt
 #   (carry .whl). Comes back as $OUT/results.tar.
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
-CALL_S=${CALL_S:-450}
+CALL_S=${CALL_S:-460}
 START=$SECONDS
-run 300 python3 experiments/bench/iteration_bench.py --flags "$S32A_FLAGS" \
+run 330 python3 experiments/bench/iteration_bench.py --flags "$S32A_FLAGS" \
   --variants default,unroll1 --iterations 10 --trace 2 --out $OUT/bench/iteration_s36
 LEFT=$((CALL_S - (SECONDS - START) - 10))
-if [ $LEFT -ge 90 ]; then
+if [ $LEFT -ge 100 ]; then
   run $LEFT python3 experiments/bench/model_update_bench.py --repeats 10 --profile 2 \
     --variants unroll1,unroll4,unroll8,unroll16 --out $OUT/bench/mu_s36
 fi
