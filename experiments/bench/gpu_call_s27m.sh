@@ -11,6 +11,7 @@
 # policy.tar from gpu_call_s10t.sh, unpacked to /tmp/run_go1); else the built-in one
 # (`go1_policy` in gpu_setup.sh; the log says which).
 # EVAL_FLAGS: extra viploco-eval flags for both arms (e.g. "--mppi.no-use-constraints").
+# NONE_ARM=0: no no-planner arm (when that arm of the policy already exists, e.g. from a CPU).
 # Run as: CALL_S=540 timeout 550 bash experiments/bench/gpu_call_s27m.sh 2>&1 | tee $OUT/log.txt
 # (carry .whl, and POLICY_TAR's file when the machine may be a fresh one). Fetch
 # $OUT/results.tar and $OUT/log.txt.
@@ -32,7 +33,7 @@ else
   keep_eval /tmp/ev_mppi_L$TAG
 fi
 LEFT=$((CALL_S - (SECONDS - START) - 10))
-if [ $LEFT -ge 40 ]; then
+if [ "${NONE_ARM:-1}" = 1 ] && [ $LEFT -ge 40 ]; then
   run $LEFT $E --planner none --levels $LEVELS --out /tmp/ev_none_L$TAG
   keep_eval /tmp/ev_none_L$TAG
 fi
