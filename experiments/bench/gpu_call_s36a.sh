@@ -10,12 +10,14 @@
 # device sat idle at unroll 4 (wall 19.4 ms, busy 15.7)?
 # Run as: CALL_S=460 timeout 470 bash experiments/bench/gpu_call_s36a.sh 2>&1 | tee $OUT/log.txt
 #   (carry .whl). Comes back as $OUT/results.tar.
+# Short form (session 36, little device time left): IT_S=230 ITERS=5 TRACE=0 CALL_S=240
+#   (the iteration pair only, untraced).
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
 CALL_S=${CALL_S:-460}
 START=$SECONDS
-run 330 python3 experiments/bench/iteration_bench.py --flags "$S32A_FLAGS" \
-  --variants default,unroll1 --iterations 10 --trace 2 --out $OUT/bench/iteration_s36
+run ${IT_S:-330} python3 experiments/bench/iteration_bench.py --flags "$S32A_FLAGS" \
+  --variants default,unroll1 --iterations ${ITERS:-10} --trace ${TRACE:-2} --out $OUT/bench/iteration_s36
 LEFT=$((CALL_S - (SECONDS - START) - 10))
 if [ $LEFT -ge 100 ]; then
   run $LEFT python3 experiments/bench/model_update_bench.py --repeats 10 --profile 2 \
