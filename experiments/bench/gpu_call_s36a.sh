@@ -10,8 +10,9 @@
 # device sat idle at unroll 4 (wall 19.4 ms, busy 15.7)?
 # Run as: CALL_S=460 timeout 470 bash experiments/bench/gpu_call_s36a.sh 2>&1 | tee $OUT/log.txt
 #   (carry .whl). Comes back as $OUT/results.tar.
-# Short form (session 36, little device time left): IT_S=230 ITERS=5 TRACE=0 CALL_S=240
-#   (the iteration pair only, untraced).
+# Ran in session 36 (20:17 UTC, H200) as IT_S=300 ITERS=8 TRACE=1 CALL_S=310 timeout 320 ...:
+#   the default row only (its unroll1 variant was cut by the 300 s; timed in a second process);
+#   experiments/results/gpu_h200_2026-12-24_s36/. A record now (tests/test_gpu_calls.py RAN).
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
 CALL_S=${CALL_S:-460}
