@@ -11,14 +11,18 @@
 # per physics step, 300 per iteration) returns to the host for each check without graphs.
 # Sessions 29-30 found graphs did nothing for the planner and for the update of that time
 # (48 ms, then dominated by cuDNN kernels); the training iteration was never tried.
-# Run as: CALL_S=460 timeout 470 bash experiments/bench/gpu_call_s37a.sh 2>&1 | tee $OUT/log.txt
+# The first process also times `mjx_step` (--env.physics.no-reuse-mass-factor: plain mjx.step,
+# with implicitfast's second factorisation of M, the form before session 36) against the
+# default (that factorisation skipped, the same physics: tests/env/test_integrator.py).
+# Run as: CALL_S=580 timeout 590 bash experiments/bench/gpu_call_s37a.sh 2>&1 | tee $OUT/log.txt
 #   (carry .whl). Comes back as $OUT/results.tar.
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
-CALL_S=${CALL_S:-460}
+CALL_S=${CALL_S:-580}
 START=$SECONDS
-# the default's first iteration took 125 s on a cold cache in session 36; 13 warm + 8 timed follow
-run 200 python3 experiments/bench/iteration_bench.py --flags "$S32A_FLAGS" --variants default \
+# the default's first iteration took 125 s on a cold cache in session 36; 13 warm + 8 timed
+# follow; the second variant compiles again (~80-125 s)
+run 330 python3 experiments/bench/iteration_bench.py --flags "$S32A_FLAGS" --variants default,mjx_step \
   --iterations 8 --trace 0 --out $OUT/bench/iteration_default
 LEFT=$((CALL_S - (SECONDS - START) - 10))
 XLA_FLAGS="$CMDBUF" run $LEFT python3 experiments/bench/iteration_bench.py --flags "$S32A_FLAGS" \

@@ -5,7 +5,9 @@ Why: ``viploco-train`` reports its rate per iteration, but two configs can only 
 as ratios on one card in one process. Variants: ``default`` (the config of ``--preset`` and
 ``--flags``: the paper's 10 model updates) and ``updates5`` (the same with
 ``--train.model-updates 5``, the measured faster setting of the README) and ``unroll1``
-(``--model.chain-unroll 1``: the update's chain as before session 35).
+(``--model.chain-unroll 1``: the update's chain as before session 35) and ``mjx_step``
+(``--env.physics.no-reuse-mass-factor``: plain ``mjx.step``, with the integrator's repeated
+factorisation, as before session 36).
 
 Rows: ``s_per_iteration`` (median of ``--iterations`` timed iterations, after the model
 updates have started), ``env_steps_per_s`` (envs × steps per env / that),
@@ -44,7 +46,8 @@ from viploco.cli.train import parse_args as train_args
 from viploco.training.trainer import Trainer
 
 VARIANTS = {"default": [], "updates5": ["--train.model-updates", "5"],
-            "unroll1": ["--model.chain-unroll", "1"]}
+            "unroll1": ["--model.chain-unroll", "1"],
+            "mjx_step": ["--env.physics.no-reuse-mass-factor"]}
 
 
 def stream_overlap(kernels: list[dict[str, Any]], threads: dict[tuple[int, int], str],

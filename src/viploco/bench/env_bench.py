@@ -1,4 +1,4 @@
-"""Env throughput: the full env step vs a bare ``mjx.step`` loop of the same model.
+"""Env throughput: the full env step vs a bare physics loop (``mjx.step``) of the same model.
 
 Both run ``steps`` policy steps inside one jitted ``lax.scan`` over a vmapped batch.
 The bare loop applies the same PD law towards the nominal pose (a few flops) so that
@@ -12,7 +12,6 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-from mujoco import mjx
 
 from viploco.bench.common import device_name, time_call
 from viploco.env.core import LocomotionEnv
@@ -37,15 +36,16 @@ def full_env_rollout(env: LocomotionEnv, steps: int, action_scale: float):
 
 
 def bare_physics_rollout(env: LocomotionEnv, steps: int):
-    """jitted data -> data running ``steps * decimation`` bare mjx.step calls per env."""
-    c, sys = env.c, env.sys
+    """jitted data -> data running ``steps * decimation`` bare physics steps per env (the
+    env's own step function: ``mjx.step`` or its equivalent, viploco.env.integrator)."""
+    c, sys, physics_step = env.c, env.sys, env.physics_step
     n_sub = env.physics.decimation
 
     def one_env(d):
         def sub(d, _):
             q, qd = d.qpos[c.qpos_joint], d.qvel[c.qvel_joint]
             tau = jnp.clip(c.kp * (c.q0 - q) - c.kd * qd, -c.torque_limit, c.torque_limit)
-            return mjx.step(sys, d.replace(ctrl=tau)), None
+            return physics_step(sys, d.replace(ctrl=tau)), None
         d, _ = jax.lax.scan(sub, d, None, length=steps * n_sub)
         return d
 

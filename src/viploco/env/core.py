@@ -22,6 +22,7 @@ from viploco.env import observations as obs_lib
 from viploco.env import physics as ph
 from viploco.env import proximity
 from viploco.env.config import EnvConfig
+from viploco.env.integrator import make_step
 from viploco.env.randomization import (
     apply_domain,
     between,
@@ -87,6 +88,8 @@ class LocomotionEnv:
         self.mj_model, self.index = build_mj_model(
             self.spec, physics, 0 if per_foot else self.terrain.physics_slots, per_foot)
         self.sys = mjx.put_model(self.mj_model, impl="jax")
+        self.physics_step = make_step(self.mj_model, physics.reuse_mass_factor)
+        """(sys, data) -> data: one physics step (``mjx.step`` or its exact equivalent)."""
         self._data0 = mjx.make_data(self.sys)
         s, ix = self.spec, self.index
         is_pos = s.is_position
@@ -236,7 +239,7 @@ class LocomotionEnv:
             qd = data.qvel[c.qvel_joint]
             tau = jnp.where(c.is_pos, kp * (tgt - q) - kd * qd, kd * (tgt - qd))
             tau = jnp.clip(tau * strength_t, -c.torque_limit, c.torque_limit)
-            data = mjx.step(sys, data.replace(ctrl=tau))
+            data = self.physics_step(sys, data.replace(ctrl=tau))
             return data, tau
 
         data, taus = jax.lax.scan(substep, state.data, (strength, jnp.arange(nsub)))

@@ -54,6 +54,11 @@ class PhysicsConfig:
     collide_termination_bodies: bool = False
     """Whether the solver collides termination-body geoms (trunk/pelvis/base) with the terrain.
     Off (default): touching the terrain is detected geometrically and ends the episode."""
+    reuse_mass_factor: bool = True
+    """Skip the implicitfast integrator's second Cholesky factorisation of the mass matrix
+    where it repeats the forward pass's (no damping, no velocity-dependent actuators:
+    viploco.env.integrator). The same result bit for bit; one of five 18 x 18 factorisations
+    per Go1 physics step fewer. False: plain ``mjx.step``."""
     max_contact_points: int = 32
     """Cap on contacts passed to the solver (MJX numeric ``max_contact_points``: the nearest
     ones are kept); -1 = no cap. Flat ground has fewer candidates (no effect); on tiles it
