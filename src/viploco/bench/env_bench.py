@@ -1,4 +1,4 @@
-"""Env throughput: the full env step vs a bare physics loop (``mjx.step``) of the same model.
+"""Env throughput: the full env step vs a bare physics loop of the same model.
 
 Both run ``steps`` policy steps inside one jitted ``lax.scan`` over a vmapped batch.
 The bare loop applies the same PD law towards the nominal pose (a few flops) so that
@@ -55,7 +55,7 @@ def bare_physics_rollout(env: LocomotionEnv, steps: int):
 def bench_env(env: LocomotionEnv, envs: int, steps: int, repeats: int, terrain: str,
               action_scale: float = 0.5, seed: int = 0, bare: bool = True,
               bare_env: LocomotionEnv | None = None) -> dict[str, Any]:
-    """Time the full env and (``bare``) a bare mjx.step loop of ``bare_env`` (default: the
+    """Time the full env and (``bare``) a bare physics loop of ``bare_env`` (default: the
     same env's model; for tile terrains the CLI passes the robot's flat-floor env, so the
     ratio is terrain env over bare flat physics, as the terrain issue asks)."""
     reset = jax.jit(jax.vmap(env.reset))

@@ -34,8 +34,9 @@ def _counts(text: str) -> list[int]:
 
 @dataclasses.dataclass(frozen=True)
 class EnvBench:
-    """Control steps/s of the full env step and of a bare mjx.step loop of the same robot
-    (the same model on 'flat'; the flat-floor model for tile terrains), and their ratio."""
+    """Control steps/s of the full env step and of a bare physics loop of the same robot
+    (the env's own step, mjx.step or its exact equivalent; the same model on 'flat', the
+    flat-floor model for tile terrains), and their ratio."""
 
     robot: str = "go1"
     """Robot name (robots/<name>)."""
@@ -52,7 +53,7 @@ class EnvBench:
     tiles: TileTerrainConfig = TileTerrainConfig()
     """Tile settings (used when --terrain is not 'flat')."""
     bare: bool = True
-    """Also time the bare mjx.step loop of the same model (for the ratio)."""
+    """Also time the bare physics loop of the same model (for the ratio)."""
     out: Path | None = None
     """JSON file to write (rows + metadata)."""
 
