@@ -97,6 +97,12 @@ class EvalArgs:
     15 s; the rest of the domain randomisation always stays); --no-pushes: none, to see
     what the disturbances cost."""
     seed: int = 0
+    deterministic: bool = False
+    """On a GPU, run XLA's deterministic kernels (``--xla_gpu_deterministic_ops=true``), so that
+    the same command and seed give the same results run to run (its cost in speed is not
+    measured yet). Without it, GPU runs differ by float rounding, which contacts amplify into
+    different episodes (cells of 20 episodes moved by up to 15 points between two identical
+    runs on an H100). The CPU is deterministic either way. See viploco.cli.runtime."""
     out: Path = Path("eval")
 
 
@@ -311,10 +317,13 @@ def main(argv: list[str] | None = None) -> None:
     if "DISPLAY" not in os.environ:
         os.environ.setdefault("MUJOCO_GL", "egl")
     args = parse_args(argv)
+    from viploco.cli.runtime import request_deterministic_ops
     from viploco.robots.spec import RobotSpecError
     from viploco.training.checkpoint import CheckpointCorruptError, CheckpointMismatchError
 
     try:
+        if args.deterministic:
+            request_deterministic_ops()
         run(args)
     except (RobotSpecError, ValueError, CheckpointMismatchError, CheckpointCorruptError) as e:
         print(f"viploco-eval: error: {e}", file=sys.stderr)

@@ -49,6 +49,11 @@ class TrainArgs:
     """Stop cleanly once this many seconds have passed since the start (compilation
     included): the iteration in flight finishes, then a checkpoint and the policy bundle are
     written. For fixed-length jobs (e.g. a 10-minute GPU lease); chain with --resume."""
+    deterministic: bool = False
+    """On a GPU, run XLA's deterministic kernels (``--xla_gpu_deterministic_ops=true``) so that
+    the same command and seed give the same metrics run to run, and --resume continues
+    exactly on a GPU too (its cost in speed is not measured yet). The CPU is deterministic
+    either way. See viploco.cli.runtime."""
 
 
 ALLOWED_TO_DIFFER = ("train.iterations", "train.checkpoint_every", "train.log_every")
@@ -187,6 +192,7 @@ def run(args: TrainArgs) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
+    from viploco.cli.runtime import request_deterministic_ops
     from viploco.robots.spec import RobotSpecError
     from viploco.training.checkpoint import CheckpointCorruptError, CheckpointMismatchError
     from viploco.training.guards import NonFiniteError
@@ -194,6 +200,8 @@ def main(argv: list[str] | None = None) -> None:
 
     args = parse_args(argv)
     try:
+        if args.deterministic:
+            request_deterministic_ops()
         run(args)
     except (RobotSpecError, RunDirError, ResumeMismatchError, CheckpointMismatchError,
             CheckpointCorruptError, ValueError) as e:
