@@ -9,7 +9,7 @@
 # policy make the protocol's levels 0-9 exactly.
 # Policy: /tmp/run_go1/policy when this machine trained it; else POLICY_TAR (a carried
 # policy.tar from gpu_call_s10t.sh, unpacked to /tmp/run_go1); else the built-in one
-# (`go1_policy` in gpu_setup.sh; the log says which).
+# (`go1_policy` in gpu_setup.sh; the log says which). BUILTIN=1: the built-in one, always.
 # EVAL_FLAGS: extra viploco-eval flags for both arms (e.g. "--mppi.no-use-constraints").
 # NONE_ARM=0: no no-planner arm (when that arm of the policy already exists, e.g. from a CPU).
 # Run as: CALL_S=540 timeout 550 bash experiments/bench/gpu_call_s27m.sh 2>&1 | tee $OUT/log.txt

@@ -54,9 +54,12 @@ mppi_seconds() { echo $(( 70 * (${1#*-} - ${1%-*} + 1) + 60 )); }
 # go1_policy: sets CK to the viploco-eval option for the Go1 policy that gpu_call_s10t.sh
 # trained on this warm machine (/tmp/run_go1/policy), unpacking POLICY_TAR (a carried
 # policy.tar of that script) there first when the folder is missing; CK is empty (the
-# built-in policy) when neither exists. The log says which.
+# built-in policy) when neither exists, or always with BUILTIN=1 (session 37 meant the
+# built-in and evaluated the policy it had just trained on that warm machine). The log says
+# which.
 go1_policy() {
   local P=/tmp/run_go1/policy
+  if [ "${BUILTIN:-0}" = 1 ]; then CK=""; echo "=== policy: the built-in Go1 policy (BUILTIN=1)"; return; fi
   if [ ! -d $P ] && [ -f "${POLICY_TAR:-}" ]; then
     mkdir -p /tmp/run_go1 && tar xf "$POLICY_TAR" -C /tmp/run_go1 && echo "=== unpacked $POLICY_TAR"
   fi
