@@ -4,7 +4,7 @@ Run-to-run determinism on a GPU. On the CPU a compiled program gives the same nu
 time. On a GPU, XLA implements some scatter-adds and reductions with atomics, whose order
 varies between runs, so two runs of the same command with the same seed differ by float
 rounding. Legged locomotion with contacts is chaotic, so over an episode those differences
-grow into different outcomes. Session 37 measured this: the same `viploco-eval` command was
+grow into different outcomes. Session 37 saw the effect: the same `viploco-eval` command was
 run twice on one H100, and cells of 20 episodes moved by up to 15 success points, while the
 pooled rates stayed within sampling noise (experiments/results/gpu_h100_2026-12-24_s37/).
 XLA's ``--xla_gpu_deterministic_ops=true`` makes those operations deterministic, at a cost
