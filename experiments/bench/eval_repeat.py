@@ -17,11 +17,13 @@ import json
 from pathlib import Path
 from typing import Any
 
+from viploco.evaluation.evaluate import read_results
+
 KEYS = ("success_rate", "mean_return")
 
 
 def _cells(run: Path) -> dict[tuple[str, str, int], dict[str, Any]]:
-    rows = json.loads((run / "results.json").read_text())["rows"]
+    rows = read_results(run / "results.json")
     return {(r["robot"], r["terrain"], int(r["level"])): r for r in rows}
 
 

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from viploco.evaluation.evaluate import RESULTS_FORMAT
+
 SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "bench" / "eval_repeat.py"
 _spec = importlib.util.spec_from_file_location("eval_repeat", SCRIPT)
 rep = importlib.util.module_from_spec(_spec)
@@ -17,7 +19,7 @@ def _run(path: Path, cells):
     path.mkdir()
     rows = [{"robot": "go1", "terrain": t, "level": lv, "success_rate": s, "mean_return": r}
             for t, lv, s, r in cells]
-    (path / "results.json").write_text(json.dumps({"rows": rows}))
+    (path / "results.json").write_text(json.dumps({"format": RESULTS_FORMAT, "rows": rows}))
     return path
 
 
