@@ -17,8 +17,16 @@ with ``--trace K``, the device's busy time per stream line over K profiled itera
 once (``overlap_ms``) and the kernels with the most time (``top_kernels``: name, launches
 and ms per iteration).
 
+``--phases R`` then also times the iteration's three phases, each under its own jit from the
+state the timed iterations left (median of R runs each): ``rollout`` (the env, the actor and
+the internal model in the loop), ``env_replay`` (the env alone, replaying the rollout's
+actions from the same start: the same env trajectory, so rollout − env_replay is the actor
+and the model in the loop), ``policy_update`` (GAE, PPO epochs, normaliser) and
+``model_update`` (the ring buffer append and the model updates); ``phases_sum_s`` against
+``s_per_iteration`` says what composing them in one program saves.
+
 Run: ``python experiments/bench/iteration_bench.py --flags "<viploco-train flags>"
---variants default,updates5 --iterations 10 --trace 2 --out DIR`` (defaults: Go1,
+--variants default,updates5 --iterations 10 --trace 2 [--phases 5] --out DIR`` (defaults: Go1,
 ``--preset quick``, 4,096 envs). Writes DIR/iteration.json and prints a table. Session 34
 also timed a ``concurrent`` variant here (the updates on a second GPU stream); XLA rejected
 it, and it is gone (NOTES, session 34).
@@ -37,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from planner_profile import _trace_events, busy_us, device_kernels, device_threads, kernels_by_name
@@ -70,8 +79,58 @@ def top_kernels(kernels: list[dict[str, Any]], iterations: int, n: int = 30) -> 
     return sorted(rows, key=lambda r: -r[2])[:n]
 
 
+def _median_s(fn: Any, args: tuple, repeats: int) -> tuple[float, float]:
+    """(first call incl. compile, median of ``repeats`` further calls) in seconds."""
+    t = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - t
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t)
+    return first, statistics.median(times)
+
+
+def env_replay(tr: Trainer, env_state: Any, actions: jax.Array) -> Any:
+    """The env alone over one rollout: ``actions`` (T, B, na) applied from ``env_state`` in
+    the rollout's groups of ``decim`` steps (depth rendered on each group's last step)."""
+    step = jax.vmap(tr.env.step, in_axes=(0, 0, None))
+    groups = actions.reshape((tr.model_steps, tr.decim) + actions.shape[1:])
+
+    def group(s, a_g):
+        def one(s, inp):
+            j, a = inp
+            return step(s, a, j == tr.decim - 1), None
+        s, _ = jax.lax.scan(one, s, (jnp.arange(tr.decim), a_g))
+        return s, None
+
+    return jax.lax.scan(group, env_state, groups)[0]
+
+
+def time_phases(tr: Trainer, ts: Any, repeats: int) -> dict[str, Any]:
+    """Each phase of ``tr``'s iteration under its own jit, from ``ts`` (not donated)."""
+    k_roll, k_ppo, k_model = jax.random.split(jax.random.PRNGKey(1), 3)
+    roll, pol, mod = jax.jit(tr.rollout), jax.jit(tr.policy_update), jax.jit(tr.model_update)
+    replay = jax.jit(lambda s, a: env_replay(tr, s, a))
+    out: dict[str, Any] = {}
+    ro = roll(ts, k_roll)
+    pu = pol(ts, ro, k_ppo)
+    for name, fn, args in (("rollout", roll, (ts, k_roll)),
+                           ("env_replay", replay, (ts.env, ro.steps["action"])),
+                           ("policy_update", pol, (ts, ro, k_ppo)),
+                           ("model_update", mod, (ts, ro, pu.returns, k_model))):
+        first, med = _median_s(fn, args, repeats)
+        out[f"phase_{name}_s"] = med
+        out[f"phase_{name}_first_s"] = first
+    out["phase_actor_and_model_in_loop_s"] = out["phase_rollout_s"] - out["phase_env_replay_s"]
+    out["phases_sum_s"] = sum(out[f"phase_{n}_s"] for n in
+                              ("rollout", "policy_update", "model_update"))
+    return out
+
+
 def bench_variant(argv: list[str], iterations: int, trace: int,
-                  max_warm: int) -> dict[str, Any]:
+                  max_warm: int, phases: int = 0) -> dict[str, Any]:
     cfg = train_args(argv).experiment
     tr = Trainer(cfg)
     ts = tr.init(jax.random.PRNGKey(0))
@@ -115,6 +174,8 @@ def bench_variant(argv: list[str], iterations: int, trace: int,
         row["top_kernels"] = top_kernels(kernels, trace)
         if not events:
             row["trace_note"] = "the profiler wrote no perfetto trace"
+    if phases:
+        row.update(time_phases(tr, ts, phases))
     return row
 
 
@@ -126,6 +187,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--variants", default="default")
     p.add_argument("--iterations", type=int, default=10)
     p.add_argument("--trace", type=int, default=0, help="profiled iterations (0: none)")
+    p.add_argument("--phases", type=int, default=0,
+                   help="time each phase under its own jit, median of this many (0: no)")
     p.add_argument("--max-warm", type=int, default=40)
     p.add_argument("--out", default="experiments/results/iteration_bench")
     a = p.parse_args(argv)
@@ -143,7 +206,7 @@ def main() -> None:
     for v in a.variants:
         try:
             row = {"variant": v, **bench_variant(base + VARIANTS[v], a.iterations, a.trace,
-                                                 a.max_warm)}
+                                                 a.max_warm, a.phases)}
         except Exception as err:  # noqa: BLE001 (a variant that does not compile is a result)
             row = {"variant": v, "device": device_name(), "error": f"{type(err).__name__}: {err}"}
         rows.append(row)
@@ -154,6 +217,12 @@ def main() -> None:
         print_table([row], ["variant", "s_per_iteration", "env_steps_per_s",
                             "first_iteration_s", "busy_ms", "overlap_ms", "error"])
         print(row.get("busy_ms_by_stream"), flush=True)
+        if "phases_sum_s" in row:
+            print_table([{k[len("phase_"):-2]: v for k, v in row.items()
+                          if k.startswith("phase_") and not k.endswith("first_s")}
+                         | {"sum": row["phases_sum_s"], "iteration": row["s_per_iteration"]}],
+                        ["rollout", "env_replay", "actor_and_model_in_loop", "policy_update",
+                         "model_update", "sum", "iteration"])
         for name, count, ms in row.get("top_kernels", []):
             print(f"  {name[:64]:64s} {count:8.1f} {ms:8.3f} ms")
         write_json(rows, out, meta)                # after every variant: a crash keeps rows

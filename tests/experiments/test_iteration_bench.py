@@ -38,3 +38,28 @@ def test_top_kernels_sum_per_iteration():
 
 def test_variants_are_checked():
     assert ib.parse_args(["--variants", "default,updates5"]).variants == ["default", "updates5"]
+
+
+def test_phases_compose_and_the_env_replay_is_the_rollouts_env():
+    """The env replayed alone with the rollout's actions ends where the rollout's env did
+    (bit for bit), so rollout − env_replay is the actor and the model in the loop; and
+    ``time_phases`` times every phase (smoke config, CPU)."""
+    import jax
+    import numpy as np
+
+    from viploco.cli.train import parse_args
+    from viploco.training.trainer import Trainer
+
+    tr = Trainer(parse_args(["--preset", "smoke"]).experiment)
+    ts = tr.init(jax.random.PRNGKey(0))
+    ro = jax.jit(tr.rollout)(ts, jax.random.PRNGKey(3))
+    replayed = jax.jit(lambda s, a: ib.env_replay(tr, s, a))(ts.env, ro.steps["action"])
+    for a, b in zip(jax.tree.leaves(replayed), jax.tree.leaves(ro.env), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # the rollout moved the envs (the comparison above is not between two copies of ts.env)
+    assert not np.array_equal(np.asarray(ro.env.info.step), np.asarray(ts.env.info.step))
+    r = ib.time_phases(tr, ts, repeats=1)
+    for name in ("rollout", "env_replay", "policy_update", "model_update"):
+        assert r[f"phase_{name}_s"] > 0 and r[f"phase_{name}_first_s"] > 0
+    assert r["phases_sum_s"] == (r["phase_rollout_s"] + r["phase_policy_update_s"]
+                                 + r["phase_model_update_s"])

@@ -120,6 +120,53 @@ class TrainState:
     """() float32 env steps taken so far (float: int32 overflows at paper scale)."""
 
 
+@struct.dataclass
+class Rollout:
+    """Phase 1's output: the state after the rollout and what it recorded."""
+
+    env: EnvState
+    """(B, ...) the envs after the last policy step."""
+    model_state: im.ModelState
+    """(B, ...) y for the next model step."""
+    prev_action: Array
+    """(B, na) action applied at the last model step."""
+    is_first: Array
+    """(B,) bool, the next model step starts a new episode."""
+    steps: dict[str, Any]
+    """Per policy step, (T, B, ...): obs, action, logp, value, reward, done, trunc, lin_vel
+    [m/s], metrics, proprio_raw, priv_raw."""
+    model_steps: dict[str, Any]
+    """Per model step, (K, B, ...): proprio, depth, com_state, is_first, action,
+    expert_action, reward (summed over the model step's policy steps)."""
+    rate_metrics: dict[str, Array]
+    """The 10 Hz check (``_feature_rate``); empty without a model."""
+
+
+@struct.dataclass
+class PolicyUpdate:
+    """Phase 2's output: the actor-critic after PPO and the updated normaliser."""
+
+    ac_params: ActorCriticParams
+    ppo_opt: optax.OptState
+    lr: Array
+    estimator_opt: optax.OptState | None
+    normalizer: ObsNormalizer
+    returns: Array
+    """(T, B) GAE returns (the model's value targets)."""
+    metrics: dict[str, Array]
+
+
+@struct.dataclass
+class ModelUpdate:
+    """Phase 3's output: the internal model after its updates and the ring buffer."""
+
+    model_params: im.InternalModelParams | None
+    model_opt: optax.OptState | None
+    buffer: ModelBuffer | None
+    env_steps: Array
+    metrics: dict[str, Array]
+
+
 def _quantize(depth: Array) -> Array:
     return jnp.clip(jnp.round((depth + 0.5) * 255.0), 0, 255).astype(jnp.uint8)
 
@@ -316,12 +363,39 @@ class Trainer:
 
     # ------------------------------------------------------------------ iteration
     def _iteration(self, ts: TrainState) -> tuple[TrainState, dict[str, Array]]:
-        cfg, e = self.cfg, self.env
-        B = cfg.train.num_envs
         key, k_roll, k_ppo, k_model = jax.random.split(ts.key, 4)
-        # a separate stream for the HIM update: the other methods' draws stay as they were
-        k_him = jax.random.fold_in(k_ppo, 1)
-        step_env = jax.vmap(e.step, in_axes=(0, 0, None))
+        ro = self.rollout(ts, k_roll)
+        pu = self.policy_update(ts, ro, k_ppo)
+        mu = self.model_update(ts, ro, pu.returns, k_model)
+
+        trs = ro.steps
+        metrics = {k: jnp.mean(v) for k, v in trs["metrics"].items()
+                   if k.startswith("reward/")}
+        done_count = jnp.sum(trs["metrics"]["episode/done"])
+        for k in ("return", "length", "distance", "terminated", "diverged"):
+            metrics[f"episode/{k}"] = (jnp.sum(trs["metrics"][f"episode/{k}"])
+                                       / jnp.maximum(done_count, 1.0))
+        metrics["episode/count"] = done_count
+        metrics["train/reward_per_step"] = jnp.mean(trs["reward"])
+        metrics.update(pu.metrics)
+        metrics.update(mu.metrics)
+        metrics.update(ro.rate_metrics)
+        metrics.update(self._terrain_metrics(ro.env))
+        new = ts.replace(env=ro.env, model_state=ro.model_state, model_prev_action=ro.prev_action,
+                         is_first=ro.is_first, ac_params=pu.ac_params, ppo_opt=pu.ppo_opt,
+                         lr=pu.lr, estimator_opt=pu.estimator_opt,
+                         model_params=mu.model_params, model_opt=mu.model_opt,
+                         normalizer=pu.normalizer, buffer=mu.buffer, key=key,
+                         iteration=ts.iteration + 1, env_steps=mu.env_steps)
+        return new, metrics
+
+    # The iteration's three phases, separate so that ``iteration_bench.py --phases`` can time
+    # each under its own jit; the iteration composes them in one program.
+    def rollout(self, ts: TrainState, key: Array) -> Rollout:
+        """Phase 1: ``steps_per_env`` policy steps of every env, the internal model stepping
+        every ``model_decimation`` of them (pure; ``ts`` is only read)."""
+        B = self.cfg.train.num_envs
+        step_env = jax.vmap(self.env.step, in_axes=(0, 0, None))
         feat0 = self.initial_feature(ts.model_params, B)
 
         def model_step(carry, k):
@@ -372,61 +446,58 @@ class Trainer:
 
         carry0 = (ts.env, ts.model_state, ts.model_prev_action, ts.is_first)
         (env_state, y, prev_a, is_first), (trs, ms) = jax.lax.scan(
-            model_step, carry0, jax.random.split(k_roll, self.model_steps))
+            model_step, carry0, jax.random.split(key, self.model_steps))
         rate_metrics = self._feature_rate(trs) if self.use_model else {}
         # (K, 5, B, ...) -> (T, B, ...)
         trs = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), trs)
+        return Rollout(env=env_state, model_state=y, prev_action=prev_a, is_first=is_first,
+                       steps=trs, model_steps=ms, rate_metrics=rate_metrics)
 
-        # --- PPO
+    def policy_update(self, ts: TrainState, ro: Rollout, key: Array) -> PolicyUpdate:
+        """Phase 2: GAE, the PPO epochs (and HIM-Loco's estimator), the normaliser update."""
+        cfg, trs = self.cfg, ro.steps
+        # a separate stream for the HIM update: the other methods' draws stay as they were
+        k_him = jax.random.fold_in(key, 1)
         # Bootstrap value with the feature the actor held last (the rollout ends on a group
         # boundary, so the next step is a model step; the held feature is the standard
         # approximation of the one it would compute there).
         last_feat = trs["obs"].model_feature[-1]
-        last_v = critic_value(ts.ac_params, self.policy_obs(ts.normalizer, env_state, last_feat))
+        last_v = critic_value(ts.ac_params, self.policy_obs(ts.normalizer, ro.env, last_feat))
         adv, returns = compute_gae(trs["reward"], trs["value"], trs["done"], last_v,
                                    cfg.ppo.gamma, cfg.ppo.gae_lambda, trs["trunc"])
         batch = PPOBatch(obs=trs["obs"], actions=trs["action"], old_log_probs=trs["logp"],
                          old_values=trs["value"], advantages=adv, returns=returns,
                          true_lin_vel=trs["lin_vel"])
-        ac, ppo_opt, lr, ppo_metrics = ppo_update(ts.ac_params, ts.ppo_opt, ts.lr, batch, k_ppo,
+        ac, ppo_opt, lr, ppo_metrics = ppo_update(ts.ac_params, ts.ppo_opt, ts.lr, batch, key,
                                                   cfg.ppo)
         estimator_opt, him_metrics = ts.estimator_opt, {}
         if self.use_him:
             estimator, estimator_opt, him_metrics = self._him_update(
-                ac, ts.estimator_opt, trs, env_state, ts.normalizer, lr, k_him)
+                ac, ts.estimator_opt, trs, ro.env, ts.normalizer, lr, k_him)
             ac = ac.replace(history_encoder=estimator)
         normalizer = ObsNormalizer(rs.update(ts.normalizer.proprio, trs["proprio_raw"]),
                                    rs.update(ts.normalizer.privileged, trs["priv_raw"]))
-
-        # --- internal model
-        model_params, model_opt, buffer = ts.model_params, ts.model_opt, ts.buffer
-        model_metrics: dict[str, Array] = {}
-        env_steps = ts.env_steps + B * cfg.ppo.steps_per_env
-        if self.use_model:
-            ms["value_target"] = returns[:: self.decim]
-            buffer = self._append(buffer, ms)
-            model_params, model_opt, model_metrics = self._model_updates(
-                model_params, model_opt, buffer, env_steps, k_model)
-
-        metrics = {k: jnp.mean(v) for k, v in trs["metrics"].items()
-                   if k.startswith("reward/")}
-        done_count = jnp.sum(trs["metrics"]["episode/done"])
-        for k in ("return", "length", "distance", "terminated", "diverged"):
-            metrics[f"episode/{k}"] = (jnp.sum(trs["metrics"][f"episode/{k}"])
-                                       / jnp.maximum(done_count, 1.0))
-        metrics["episode/count"] = done_count
-        metrics["train/reward_per_step"] = jnp.mean(trs["reward"])
-        metrics.update({f"ppo/{k}": v for k, v in ppo_metrics.items()})
-        metrics.update(model_metrics)
+        metrics = {f"ppo/{k}": v for k, v in ppo_metrics.items()}
         metrics.update(him_metrics)
-        metrics.update(rate_metrics)
-        metrics.update(self._terrain_metrics(env_state))
-        new = ts.replace(env=env_state, model_state=y, model_prev_action=prev_a,
-                         is_first=is_first, ac_params=ac, ppo_opt=ppo_opt, lr=lr,
-                         estimator_opt=estimator_opt,
-                         model_params=model_params, model_opt=model_opt, normalizer=normalizer,
-                         buffer=buffer, key=key, iteration=ts.iteration + 1, env_steps=env_steps)
-        return new, metrics
+        return PolicyUpdate(ac_params=ac, ppo_opt=ppo_opt, lr=lr, estimator_opt=estimator_opt,
+                            normalizer=normalizer, returns=returns, metrics=metrics)
+
+    def model_update(self, ts: TrainState, ro: Rollout, returns: Array,
+                     key: Array) -> ModelUpdate:
+        """Phase 3: the rollout's model steps into the ring buffer, then the internal model's
+        ``model_updates`` gradient steps (once the buffer is full and the warm-up is over).
+        ``returns``: (T, B) the PPO returns, whose model-step entries are the value targets."""
+        B = self.cfg.train.num_envs
+        model_params, model_opt, buffer = ts.model_params, ts.model_opt, ts.buffer
+        metrics: dict[str, Array] = {}
+        env_steps = ts.env_steps + B * self.cfg.ppo.steps_per_env
+        if self.use_model:
+            ms = dict(ro.model_steps, value_target=returns[:: self.decim])
+            buffer = self._append(buffer, ms)
+            model_params, model_opt, metrics = self._model_updates(
+                model_params, model_opt, buffer, env_steps, key)
+        return ModelUpdate(model_params=model_params, model_opt=model_opt, buffer=buffer,
+                           env_steps=env_steps, metrics=metrics)
 
     def _him_update(self, ac: ActorCriticParams, opt: optax.OptState, trs: dict[str, Any],
                     last_env: EnvState, normalizer: ObsNormalizer, lr: Array, key: Array):
