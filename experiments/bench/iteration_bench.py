@@ -23,7 +23,9 @@ the internal model in the loop), ``env_replay`` (the env alone, replaying the ro
 actions from the same start: the same env trajectory, so rollout − env_replay is the actor
 and the model in the loop), ``policy_update`` (GAE, PPO epochs, normaliser) and
 ``model_update`` (the ring buffer append and the model updates); ``phases_sum_s`` against
-``s_per_iteration`` says what composing them in one program saves.
+``s_per_iteration`` says what composing them in one program saves. With ``--trace K`` too,
+each phase is also profiled alone over K calls: ``phase_<name>_busy_ms``, ``_kernels`` (per
+call) and ``_top_kernels`` (the 15 with the most time), so a lever can be chosen per phase.
 
 Run: ``python experiments/bench/iteration_bench.py --flags "<viploco-train flags>"
 --variants default,updates5 --iterations 10 --trace 2 [--phases 5] --out DIR`` (defaults: Go1,
@@ -108,8 +110,22 @@ def env_replay(tr: Trainer, env_state: Any, actions: jax.Array) -> Any:
     return jax.lax.scan(group, env_state, groups)[0]
 
 
-def time_phases(tr: Trainer, ts: Any, repeats: int) -> dict[str, Any]:
-    """Each phase of ``tr``'s iteration under its own jit, from ``ts`` (not donated)."""
+def trace_kernels(fn: Any, args: tuple, calls: int) -> dict[str, Any]:
+    """Device busy time [ms per call] and top kernels of ``calls`` traced calls of ``fn``
+    (compiled already); on the CPU there are no device events (busy 0, no kernels)."""
+    with tempfile.TemporaryDirectory() as d:
+        with jax.profiler.trace(d, create_perfetto_trace=True):
+            for _ in range(calls):
+                jax.block_until_ready(fn(*args))
+        events = _trace_events(d)
+    kernels = device_kernels(events, device_threads(events))
+    return {"busy_ms": busy_us(kernels) / calls / 1e3, "kernels": len(kernels) / calls,
+            "top_kernels": top_kernels(kernels, calls, n=15)}
+
+
+def time_phases(tr: Trainer, ts: Any, repeats: int, trace: int = 0) -> dict[str, Any]:
+    """Each phase of ``tr``'s iteration under its own jit, from ``ts`` (not donated); with
+    ``trace`` > 0 also each phase's device busy time and top kernels over that many calls."""
     k_roll, k_ppo, k_model = jax.random.split(jax.random.PRNGKey(1), 3)
     roll, pol, mod = jax.jit(tr.rollout), jax.jit(tr.policy_update), jax.jit(tr.model_update)
     replay = jax.jit(lambda s, a: env_replay(tr, s, a))
@@ -123,6 +139,11 @@ def time_phases(tr: Trainer, ts: Any, repeats: int) -> dict[str, Any]:
         first, med = _median_s(fn, args, repeats)
         out[f"phase_{name}_s"] = med
         out[f"phase_{name}_first_s"] = first
+        if trace:
+            t = trace_kernels(fn, args, trace)
+            out[f"phase_{name}_busy_ms"] = t["busy_ms"]
+            out[f"phase_{name}_kernels"] = t["kernels"]
+            out[f"phase_{name}_top_kernels"] = t["top_kernels"]
     out["phase_actor_and_model_in_loop_s"] = out["phase_rollout_s"] - out["phase_env_replay_s"]
     out["phases_sum_s"] = sum(out[f"phase_{n}_s"] for n in
                               ("rollout", "policy_update", "model_update"))
@@ -175,7 +196,7 @@ def bench_variant(argv: list[str], iterations: int, trace: int,
         if not events:
             row["trace_note"] = "the profiler wrote no perfetto trace"
     if phases:
-        row.update(time_phases(tr, ts, phases))
+        row.update(time_phases(tr, ts, phases, trace))
     return row
 
 
@@ -219,10 +240,17 @@ def main() -> None:
         print(row.get("busy_ms_by_stream"), flush=True)
         if "phases_sum_s" in row:
             print_table([{k[len("phase_"):-2]: v for k, v in row.items()
-                          if k.startswith("phase_") and not k.endswith("first_s")}
+                          if k.startswith("phase_") and k.endswith("_s")
+                          and not k.endswith("first_s")}
                          | {"sum": row["phases_sum_s"], "iteration": row["s_per_iteration"]}],
                         ["rollout", "env_replay", "actor_and_model_in_loop", "policy_update",
                          "model_update", "sum", "iteration"])
+            for name in ("rollout", "env_replay", "policy_update", "model_update"):
+                if f"phase_{name}_busy_ms" in row:
+                    print(f"{name}: busy {row[f'phase_{name}_busy_ms']:.1f} ms, "
+                          f"{row[f'phase_{name}_kernels']:.0f} kernels per call")
+                    for kname, count, ms in row[f"phase_{name}_top_kernels"]:
+                        print(f"  {kname[:64]:64s} {count:8.1f} {ms:8.3f} ms")
         for name, count, ms in row.get("top_kernels", []):
             print(f"  {name[:64]:64s} {count:8.1f} {ms:8.3f} ms")
         write_json(rows, out, meta)                # after every variant: a crash keeps rows

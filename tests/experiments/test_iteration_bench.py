@@ -58,8 +58,10 @@ def test_phases_compose_and_the_env_replay_is_the_rollouts_env():
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # the rollout moved the envs (the comparison above is not between two copies of ts.env)
     assert not np.array_equal(np.asarray(ro.env.info.step), np.asarray(ts.env.info.step))
-    r = ib.time_phases(tr, ts, repeats=1)
+    r = ib.time_phases(tr, ts, repeats=1, trace=1)
     for name in ("rollout", "env_replay", "policy_update", "model_update"):
         assert r[f"phase_{name}_s"] > 0 and r[f"phase_{name}_first_s"] > 0
+        # the CPU has no device events: the profile runs, and finds nothing to attribute
+        assert r[f"phase_{name}_busy_ms"] == 0 and r[f"phase_{name}_top_kernels"] == []
     assert r["phases_sum_s"] == (r["phase_rollout_s"] + r["phase_policy_update_s"]
                                  + r["phase_model_update_s"])
