@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 import sys
 from pathlib import Path
 
@@ -113,7 +112,7 @@ def main() -> None:
     print(f"{a.robot} on {a.terrain}, {device_name()}")
     print_table(rows, ["program", "kernels_per_control_step", "entry_kernels", "env_kernels"])
     meta = {**run_metadata(), "device": device_name(), "argv": sys.argv, "robot": a.robot,
-            "terrain": a.terrain, "envs": a.envs, "XLA_FLAGS": os.environ.get("XLA_FLAGS", "")}
+            "terrain": a.terrain, "envs": a.envs}
     write_json(rows, a.out / "env_census.json" if a.out else None, meta)
 
 

@@ -59,7 +59,7 @@ def main() -> None:
                      "steps": runner.max_steps, "s_per_rollout": s})
     rows[0]["speedup_vs_one_device"] = rows[1]["s_per_rollout"] / rows[0]["s_per_rollout"]
     meta = {**run_metadata(), "device": device_name(), "cpu_count": os.cpu_count(),
-            "argv": sys.argv, "XLA_FLAGS": os.environ.get("XLA_FLAGS", "")}
+            "argv": sys.argv}
     print(f"evaluation rollout, go1 climb, {meta['device']} x {meta['num_devices']}")
     print_table(rows, ["mode", "devices", "envs", "steps", "s_per_rollout"])
     write_json(rows, Path(args.out) / "eval_devices.json" if args.out else None, meta)

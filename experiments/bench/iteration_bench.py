@@ -220,8 +220,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main() -> None:
     a = parse_args()
     base = ["--robot", a.robot, "--preset", a.preset, *shlex.split(a.flags)]
-    meta = {**run_metadata(), "robot": a.robot, "preset": a.preset, "flags": a.flags,
-            "XLA_FLAGS": os.environ.get("XLA_FLAGS", "")}  # per process: one setting per run
+    # run_metadata names XLA_FLAGS: they are per process, so one setting per run
+    meta = {**run_metadata(), "robot": a.robot, "preset": a.preset, "flags": a.flags}
     out = Path(a.out) / "iteration.json"
     rows: list[dict[str, Any]] = []
     for v in a.variants:

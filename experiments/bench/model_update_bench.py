@@ -376,7 +376,7 @@ def main() -> None:
             "robot": args.robot, "dims": dataclasses.asdict(dims),
             "model": "small" if args.small else "paper", "blind": args.blind,
             "sequences": args.sequences,
-            "seq_len": args.seq_len, "XLA_FLAGS": os.environ.get("XLA_FLAGS", "")}
+            "seq_len": args.seq_len}
     print(f"model update, {meta['model']} sizes, {args.sequences} x {args.seq_len}, "
           f"{meta['device']}")
     out = Path(args.out) / "model_update.json" if args.out else None

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import os
 import platform
 import time
 from collections.abc import Callable, Sequence
@@ -41,11 +42,14 @@ def time_call(fn: Callable[[], Any], repeats: int) -> tuple[float, float]:
 
 
 def run_metadata() -> dict[str, Any]:
+    """When, with what, and under which XLA flags (per process: a GPU setting such as
+    ``--xla_gpu_deterministic_ops=true`` changes timings, so every record names it)."""
     return {
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "jax": jax.__version__,
         "python": platform.python_version(),
         "num_devices": jax.device_count(),
+        "XLA_FLAGS": os.environ.get("XLA_FLAGS", ""),
     }
 
 

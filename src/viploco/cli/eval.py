@@ -99,10 +99,12 @@ class EvalArgs:
     seed: int = 0
     deterministic: bool = False
     """On a GPU, run XLA's deterministic kernels (``--xla_gpu_deterministic_ops=true``), so that
-    the same command and seed give the same results run to run (its cost in speed is not
-    measured yet). Without it, GPU runs differ by float rounding, which contacts amplify into
-    different episodes (cells of 20 episodes moved by up to 15 points between two identical
-    runs on an H100). The CPU is deterministic either way. See viploco.cli.runtime."""
+    the same command and seed give the same results run to run: on an H100, two such runs
+    of the paper protocol (levels 5-9) agreed in all 30 cells, for +19 % wall time (27 -> 32
+    s); the planner's control step costs the same. Without it, GPU runs differ by float
+    rounding, which contacts amplify into different episodes (two identical default runs
+    disagreed in every cell, by up to 20 points). The CPU is deterministic either way. See
+    viploco.cli.runtime."""
     out: Path = Path("eval")
 
 

@@ -7,9 +7,12 @@ rounding. Legged locomotion with contacts is chaotic, so over an episode those d
 grow into different outcomes. Session 37 saw the effect: the same `viploco-eval` command was
 run twice on one H100, and cells of 20 episodes moved by up to 15 success points, while the
 pooled rates stayed within sampling noise (experiments/results/gpu_h100_2026-12-24_s37/).
-XLA's ``--xla_gpu_deterministic_ops=true`` makes those operations deterministic, at a cost
-in speed not measured here yet. JAX reads ``XLA_FLAGS`` only when its backends start, i.e.
-at the first computation of the process.
+XLA's ``--xla_gpu_deterministic_ops=true`` makes those operations deterministic. Session 38
+measured it on one H100 (experiments/results/gpu_h100_2026-12-24_s38/): two evaluations
+with it agreed in all 30 cells, two without it in none; the evaluation took +19 % wall time,
+the planner's control step the same (11.4 against 11.5 ms), the training iteration +70 %
+(0.764 against 0.450 s). JAX reads ``XLA_FLAGS`` only when its backends start, i.e. at the
+first computation of the process.
 """
 
 from __future__ import annotations

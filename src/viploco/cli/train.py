@@ -52,8 +52,10 @@ class TrainArgs:
     deterministic: bool = False
     """On a GPU, run XLA's deterministic kernels (``--xla_gpu_deterministic_ops=true``) so that
     the same command and seed give the same metrics run to run, and --resume continues
-    exactly on a GPU too (its cost in speed is not measured yet). The CPU is deterministic
-    either way. See viploco.cli.runtime."""
+    exactly on a GPU too. Costly: on an H100 the default iteration takes 0.764 s instead of
+    0.450 s (+70 %: MJX's scatter-adds become sorted). Repeatability was checked on a GPU for
+    evaluation, not for training. The CPU is deterministic either way. See
+    viploco.cli.runtime."""
 
 
 ALLOWED_TO_DIFFER = ("train.iterations", "train.checkpoint_every", "train.log_every")
