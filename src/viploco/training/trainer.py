@@ -16,7 +16,9 @@ After the rollout: GAE and PPO epochs; the model steps of the rollout are append
 ring buffer of the last ``model_buffer_len`` model steps per env, from which
 ``model_updates`` gradient steps are taken on ``model_batch`` sequences of
 ``model_seq_len`` steps (once the warm-up is over). Everything is one compiled function;
-Python only runs between iterations.
+Python only runs between iterations. In code the three phases are ``Trainer.rollout``,
+``Trainer.policy_update`` and ``Trainer.model_update``, composed by ``_iteration`` (and
+timed one by one by ``experiments/bench/iteration_bench.py --phases``).
 
 Sharing. Trainers built in one process without an explicit env share the env and its
 jitted reset when their env configs are equal, and the jitted iteration when their traced
