@@ -52,7 +52,14 @@ import jax.numpy as jnp
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from planner_profile import _trace_events, busy_us, device_kernels, device_threads, kernels_by_name
 
-from viploco.bench.common import check_choices, device_name, print_table, run_metadata, write_json
+from viploco.bench.common import (
+    check_choices,
+    device_name,
+    print_table,
+    run_metadata,
+    timed,
+    write_json,
+)
 from viploco.cli.train import parse_args as train_args
 from viploco.training.trainer import Trainer
 
@@ -79,19 +86,6 @@ def top_kernels(kernels: list[dict[str, Any]], iterations: int, n: int = 30) -> 
     rows = [[name, len(d) / iterations, sum(d) / iterations / 1e3]
             for name, d in kernels_by_name(kernels).items()]
     return sorted(rows, key=lambda r: -r[2])[:n]
-
-
-def _median_s(fn: Any, args: tuple, repeats: int) -> tuple[float, float]:
-    """(first call incl. compile, median of ``repeats`` further calls) in seconds."""
-    t = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    first = time.perf_counter() - t
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t)
-    return first, statistics.median(times)
 
 
 def env_replay(tr: Trainer, env_state: Any, actions: jax.Array) -> Any:
@@ -136,7 +130,7 @@ def time_phases(tr: Trainer, ts: Any, repeats: int, trace: int = 0) -> dict[str,
                            ("env_replay", replay, (ts.env, ro.steps["action"])),
                            ("policy_update", pol, (ts, ro, k_ppo)),
                            ("model_update", mod, (ts, ro, pu.returns, k_model))):
-        first, med = _median_s(fn, args, repeats)
+        first, med = timed(fn, args, repeats)
         out[f"phase_{name}_s"] = med
         out[f"phase_{name}_first_s"] = first
         if trace:

@@ -6,6 +6,7 @@ import argparse
 import datetime
 import os
 import platform
+import statistics
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -51,6 +52,20 @@ def run_metadata() -> dict[str, Any]:
         "num_devices": jax.device_count(),
         "XLA_FLAGS": os.environ.get("XLA_FLAGS", ""),
     }
+
+
+def timed(fn: Any, args: tuple, repeats: int) -> tuple[float, float]:
+    """(first call [s], compilation included; median of ``repeats`` further calls [s]) of
+    ``fn(*args)``, each waited for on the device."""
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    first_s = time.perf_counter() - t0
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        ts.append(time.perf_counter() - t0)
+    return first_s, statistics.median(ts)
 
 
 def print_table(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> None:

@@ -20,8 +20,6 @@ reported in the row) it grows with N · H.
 from __future__ import annotations
 
 import dataclasses
-import statistics
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -29,7 +27,7 @@ import jax
 import jax.numpy as jnp
 
 from viploco import model as im
-from viploco.bench.common import device_name, peak_device_memory_bytes
+from viploco.bench.common import device_name, peak_device_memory_bytes, timed
 from viploco.env.config import EnvConfig
 from viploco.env.factory import build_env
 from viploco.planning.model_adapter import internal_model_planner, robot_limits
@@ -47,21 +45,8 @@ from viploco.planning.mppi import (
 from viploco.training.ppo import PPOConfig
 
 
-def _timed(fn, args, repeats: int) -> tuple[float, float]:
-    """(first call [s], compilation included; median of ``repeats`` further calls [ms])."""
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    first_s = time.perf_counter() - t0
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return first_s, 1e3 * statistics.median(ts)
-
-
 def _median_ms(fn, args, repeats: int) -> float:
-    return _timed(fn, args, repeats)[1]
+    return 1e3 * timed(fn, args, repeats)[1]
 
 
 def fresh_model(robot: str, model_cfg: im.InternalModelConfig, key: jax.Array
@@ -142,7 +127,8 @@ def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelC
     pm, limits, na, B, key = cs.model, cs.limits, cs.env.action_size, robots, cs.key
     proprio, depth, prev_a, first = cs.proprio, cs.depth, cs.prev_action, cs.first
 
-    compile_s, total = _timed(cs.fn, cs.args, repeats)
+    compile_s, total_s = timed(cs.fn, cs.args, repeats)
+    total = 1e3 * total_s
     peak = peak_device_memory_bytes()
     row: dict[str, Any] = {
         "device": device_name(), "robot": robot, "robots": B, "ms_per_step": total,
