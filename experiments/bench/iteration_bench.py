@@ -119,7 +119,10 @@ def trace_kernels(fn: Any, args: tuple, calls: int) -> dict[str, Any]:
 
 def time_phases(tr: Trainer, ts: Any, repeats: int, trace: int = 0) -> dict[str, Any]:
     """Each phase of ``tr``'s iteration under its own jit, from ``ts`` (not donated); with
-    ``trace`` > 0 also each phase's device busy time and top kernels over that many calls."""
+    ``trace`` > 0 also each phase's device busy time and top kernels over that many calls.
+    ``phase_<name>_first_s`` is the first timed call: compilation included for env_replay
+    and model_update, not for rollout and policy_update (already run once to make the
+    later phases' inputs)."""
     k_roll, k_ppo, k_model = jax.random.split(jax.random.PRNGKey(1), 3)
     roll, pol, mod = jax.jit(tr.rollout), jax.jit(tr.policy_update), jax.jit(tr.model_update)
     replay = jax.jit(lambda s, a: env_replay(tr, s, a))
