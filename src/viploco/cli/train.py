@@ -50,12 +50,11 @@ class TrainArgs:
     included): the iteration in flight finishes, then a checkpoint and the policy bundle are
     written. For fixed-length jobs (e.g. a 10-minute GPU lease); chain with --resume."""
     deterministic: bool = False
-    """On a GPU, run XLA's deterministic kernels (``--xla_gpu_deterministic_ops=true``) so that
-    the same command and seed give the same metrics run to run, and --resume continues
-    exactly on a GPU too. Costly: on an H100 the default iteration takes 0.764 s instead of
-    0.450 s (+70 %: MJX's scatter-adds become sorted). Repeatability was checked on a GPU for
-    evaluation, not for training. The CPU is deterministic either way. See
-    viploco.cli.runtime."""
+    """On a GPU, run XLA's deterministic kernels (``--xla_gpu_deterministic_ops=true``), meant
+    to make the same command and seed give the same metrics run to run and --resume continue
+    exactly on a GPU too (checked on a GPU for evaluation, not yet for training). Costly: on
+    an H100 the default iteration takes 0.764 s instead of 0.450 s (+70 %). The CPU is
+    deterministic either way. See viploco.cli.runtime."""
 
 
 ALLOWED_TO_DIFFER = ("train.iterations", "train.checkpoint_every", "train.log_every")
