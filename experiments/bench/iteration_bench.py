@@ -37,6 +37,7 @@ it, and it is gone (NOTES, session 34).
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import shlex
 import statistics
@@ -57,7 +58,7 @@ from viploco.bench.common import (
     device_name,
     print_table,
     run_metadata,
-    timed,
+    time_call,
     write_json,
 )
 from viploco.cli.train import parse_args as train_args
@@ -133,7 +134,7 @@ def time_phases(tr: Trainer, ts: Any, repeats: int, trace: int = 0) -> dict[str,
                            ("env_replay", replay, (ts.env, ro.steps["action"])),
                            ("policy_update", pol, (ts, ro, k_ppo)),
                            ("model_update", mod, (ts, ro, pu.returns, k_model))):
-        first, med = timed(fn, args, repeats)
+        first, med = time_call(functools.partial(fn, *args), repeats)
         out[f"phase_{name}_s"] = med
         out[f"phase_{name}_first_s"] = first
         if trace:

@@ -29,7 +29,8 @@ def peak_device_memory_bytes() -> int | None:
 
 
 def time_call(fn: Callable[[], Any], repeats: int) -> tuple[float, float]:
-    """(compile+first-run seconds, median seconds of ``repeats`` further runs); blocks on results."""
+    """(compile+first-run seconds, median seconds of ``repeats`` further runs); blocks on results.
+    Benchmarks time ``fn(*args)`` as ``time_call(lambda: fn(*args), repeats)``."""
     t0 = time.perf_counter()
     jax.block_until_ready(fn())
     first = time.perf_counter() - t0
@@ -38,8 +39,7 @@ def time_call(fn: Callable[[], Any], repeats: int) -> tuple[float, float]:
         t0 = time.perf_counter()
         jax.block_until_ready(fn())
         times.append(time.perf_counter() - t0)
-    times.sort()
-    return first, times[len(times) // 2]
+    return first, statistics.median(times)
 
 
 def run_metadata() -> dict[str, Any]:
@@ -52,20 +52,6 @@ def run_metadata() -> dict[str, Any]:
         "num_devices": jax.device_count(),
         "XLA_FLAGS": os.environ.get("XLA_FLAGS", ""),
     }
-
-
-def timed(fn: Any, args: tuple, repeats: int) -> tuple[float, float]:
-    """(first call [s], compilation included; median of ``repeats`` further calls [s]) of
-    ``fn(*args)``, each waited for on the device."""
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    first_s = time.perf_counter() - t0
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return first_s, statistics.median(ts)
 
 
 def print_table(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> None:

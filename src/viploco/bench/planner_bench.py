@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 
 from viploco import model as im
-from viploco.bench.common import device_name, peak_device_memory_bytes, timed
+from viploco.bench.common import device_name, peak_device_memory_bytes, time_call
 from viploco.env.config import EnvConfig
 from viploco.env.factory import build_env
 from viploco.planning.model_adapter import internal_model_planner, robot_limits
@@ -46,7 +46,7 @@ from viploco.training.ppo import PPOConfig
 
 
 def _median_ms(fn, args, repeats: int) -> float:
-    return 1e3 * timed(fn, args, repeats)[1]
+    return 1e3 * time_call(lambda: fn(*args), repeats)[1]
 
 
 def fresh_model(robot: str, model_cfg: im.InternalModelConfig, key: jax.Array
@@ -127,7 +127,7 @@ def bench_planner_real(robot: str, cfg: MPPIConfig, model_cfg: im.InternalModelC
     pm, limits, na, B, key = cs.model, cs.limits, cs.env.action_size, robots, cs.key
     proprio, depth, prev_a, first = cs.proprio, cs.depth, cs.prev_action, cs.first
 
-    compile_s, total_s = timed(cs.fn, cs.args, repeats)
+    compile_s, total_s = time_call(lambda: cs.fn(*cs.args), repeats)
     total = 1e3 * total_s
     peak = peak_device_memory_bytes()
     row: dict[str, Any] = {
