@@ -44,6 +44,7 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -105,15 +106,22 @@ def env_replay(tr: Trainer, env_state: Any, actions: jax.Array) -> Any:
     return jax.lax.scan(group, env_state, groups)[0]
 
 
-def trace_kernels(fn: Any, args: tuple, calls: int) -> dict[str, Any]:
-    """Device busy time [ms per call] and top kernels of ``calls`` traced calls of ``fn``
-    (compiled already); on the CPU there are no device events (busy 0, no kernels)."""
+def profile(run: Callable[[], Any], calls: int) -> tuple[list, dict, list]:
+    """(events, device stream names, device kernels) of ``calls`` traced runs of ``run``
+    (which waits for its own results)."""
     with tempfile.TemporaryDirectory() as d:
         with jax.profiler.trace(d, create_perfetto_trace=True):
             for _ in range(calls):
-                jax.block_until_ready(fn(*args))
+                run()
         events = _trace_events(d)
-    kernels = device_kernels(events, device_threads(events))
+    threads = device_threads(events)
+    return events, threads, device_kernels(events, threads)
+
+
+def trace_kernels(fn: Any, args: tuple, calls: int) -> dict[str, Any]:
+    """Device busy time [ms per call] and top kernels of ``calls`` traced calls of ``fn``
+    (compiled already); on the CPU there are no device events (busy 0, no kernels)."""
+    _, _, kernels = profile(lambda: jax.block_until_ready(fn(*args)), calls)
     return {"busy_ms": busy_us(kernels) / calls / 1e3, "kernels": len(kernels) / calls,
             "top_kernels": top_kernels(kernels, calls, n=15)}
 
@@ -181,14 +189,12 @@ def bench_variant(argv: list[str], iterations: int, trace: int,
         "warm_iterations": warm, "timed_iterations": iterations,
         "model_loss_last": float(met["model/loss"]) if "model/loss" in met else None}
     if trace:
-        with tempfile.TemporaryDirectory() as d:
-            with jax.profiler.trace(d, create_perfetto_trace=True):
-                for _ in range(trace):
-                    ts, met = tr.iteration(ts)
-                    jax.block_until_ready(met)
-            events = _trace_events(d)
-        threads = device_threads(events)
-        kernels = device_kernels(events, threads)
+        def one_iteration() -> None:
+            nonlocal ts, met
+            ts, met = tr.iteration(ts)
+            jax.block_until_ready(met)
+
+        events, threads, kernels = profile(one_iteration, trace)
         row.update(stream_overlap(kernels, threads, trace))
         row["top_kernels"] = top_kernels(kernels, trace)
         if not events:
