@@ -23,12 +23,17 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import shlex
+import sys
 from pathlib import Path
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from planner_flops import _cost  # XLA's cost analysis of one jitted call
 
 from viploco import model as im
 from viploco.bench.common import print_table, run_metadata, write_json
@@ -41,12 +46,6 @@ RATES_TFLOPS = (50.0, 200.0)
 well-filled one (H100 dense TF32 peak ~495)."""
 HBM_TBPS = 3.35
 """H100 SXM HBM3 bandwidth, TB/s (the byte floor)."""
-
-
-def _cost(fn, *args) -> dict[str, float]:
-    c = jax.jit(fn).lower(*args).compile().cost_analysis()
-    c = c[0] if isinstance(c, list | tuple) else c
-    return {"flops": float(c.get("flops", 0.0)), "bytes": float(c.get("bytes accessed", 0.0))}
 
 
 def _minibatch(batch: Any, n: int) -> Any:
