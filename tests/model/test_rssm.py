@@ -11,6 +11,7 @@ import pytest
 
 from viploco.model import (
     GRAVITY,
+    ChainParamGrads,
     ChainRemat,
     InternalModelConfig,
     ModelState,
@@ -244,6 +245,30 @@ def test_chain_unroll_changes_neither_values_nor_gradients(params, batch) -> Non
                                        err_msg=f"unroll {unroll} {jax.tree_util.keystr(path)}")
     with pytest.raises(ValueError, match="chain_unroll must be >= 1"):
         InternalModelConfig(chain_unroll=0)
+
+
+def test_batched_chain_param_grads_equal_autodiff(params, batch) -> None:
+    """``ChainParamGrads.BATCHED`` (the chain's parameter gradient as one product over all
+    steps after the backward chain) gives the same outputs and loss gradient as autodiff's
+    in-chain form, for every remat setting and an unroll that does not divide T; every
+    leaf that the chain uses has a non-zero gradient (a dropped term would show)."""
+    grad = _chain_loss_grad(params, batch)
+    ref_v, ref_g = grad(params.variables, (("chain_param_grads", ChainParamGrads.IN_CHAIN),))
+    assert params.cfg.chain_param_grads is ChainParamGrads.IN_CHAIN  # the default
+    for remat, unroll in ((ChainRemat.DOTS, 4), (ChainRemat.NONE, 3), (ChainRemat.NOTHING, 1)):
+        changes = (("chain_param_grads", ChainParamGrads.BATCHED), ("chain_remat", remat),
+                   ("chain_unroll", unroll))
+        v, g = grad(params.variables, changes)
+        np.testing.assert_allclose(v, ref_v, rtol=1e-6)
+        leaves = jax.tree_util.tree_flatten_with_path(g)[0]
+        for (path, a), b in zip(leaves, jax.tree.leaves(ref_g)):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5,
+                                       err_msg=f"{remat.value} {jax.tree_util.keystr(path)}")
+    for name in ("gru", "gru_in", "post_net", "post_out", "estimator_net", "estimator_out"):
+        for leaf in jax.tree.leaves(ref_g[name]):
+            assert float(jnp.max(jnp.abs(leaf))) > 0.0, name
+    with pytest.raises(ValueError, match="chain_param_grads='later' is unknown"):
+        InternalModelConfig(chain_param_grads="later")
 
 
 def test_init_params_deterministic_per_key(params, cfg, dims) -> None:

@@ -12,6 +12,7 @@ Public API (pure functions over the pytrees of :mod:`viploco.model.state`)::
 """
 
 from viploco.model.config import (
+    ChainParamGrads,
     ChainRemat,
     InternalModelConfig,
     ModelDims,
@@ -47,6 +48,7 @@ from viploco.model.train import make_optimizer, train_step
 
 __all__ = [
     "GRAVITY",
+    "ChainParamGrads",
     "ChainRemat",
     "InternalModelConfig",
     "InternalModelParams",

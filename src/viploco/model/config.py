@@ -48,6 +48,20 @@ class ChainRemat(enum.Enum):
     chain recomputes each step whole (``nothing_saveable``)."""
 
 
+class ChainParamGrads(enum.Enum):
+    """Where the update computes the gradient of the parameters used inside its sequential
+    chain (GRU, p^z, p^x). The same gradient either way, up to float summation order."""
+
+    IN_CHAIN = "in_chain"
+    """Autodiff's form: every step of the backward chain computes its own weight gradients
+    (batch-16 outer products, one per layer) and adds them to running sums."""
+    BATCHED = "batched"
+    """The backward chain computes only the cotangents that flow through it; the parameter
+    gradient is then one vector-Jacobian product of the step over all T x B steps at once
+    (``rssm.observe_sequence``): per layer one matrix product with T x B rows instead of T
+    outer products and T additions."""
+
+
 @dataclasses.dataclass(frozen=True)
 class InternalModelConfig:
     """Hyper-parameters of the internal model, its loss and its optimiser."""
@@ -193,6 +207,10 @@ class InternalModelConfig:
     ``unroll``; same values and gradients). 4: one update (paper sizes, 16 x 64) 23.0 -> 19.4
     ms on an H200, and its 1,684 ``memcpy32_post`` kernels gone (session 35,
     ``experiments/bench/model_update_bench.py``); 1 was the form before."""
+    chain_param_grads: Annotated[ChainParamGrads, tyro.conf.EnumChoicesFromValues] = (
+        ChainParamGrads.IN_CHAIN)
+    """Where the update's chain computes its parameter gradients (:class:`ChainParamGrads`;
+    the same gradient up to float rounding)."""
 
     # --- optimiser ----------------------------------------------------------
     lr: float = 1e-4
@@ -204,6 +222,7 @@ class InternalModelConfig:
 
     def __post_init__(self) -> None:
         coerce_enum(self, "chain_remat", ChainRemat)
+        coerce_enum(self, "chain_param_grads", ChainParamGrads)
         coerce_enum(self, "objective", Objective)
         for name in (
             "deter", "hidden", "stoch", "classes", "enc_layers", "enc_units", "cnn_depth",

@@ -20,7 +20,7 @@ import distrax
 import jax
 import jax.numpy as jnp
 
-from viploco.model.config import ChainRemat, InternalModelConfig, ModelDims
+from viploco.model.config import ChainParamGrads, ChainRemat, InternalModelConfig, ModelDims
 from viploco.model.latent import (
     gumbel_noise,
     mode_onehot,
@@ -224,18 +224,88 @@ def observe_sequence(
     # on the step keys, so it is drawn for all T before the scan too (no generator in the
     # chain). Same values as a loop of observe_step.
     noise = jax.vmap(lambda k: prior_noise(params, k, (batch,)))
-
-    def body(state: ModelState, inp: tuple[Array, ...]) -> tuple[ModelState, Any]:
-        act, emb, first, gumbel = inp
-        post, prev_state, post_logp = _posterior_step(params, state, act, emb, first, gumbel)
-        return post, (post, prev_state.x, post_logp)
-
-    body = _REMAT[params.cfg.chain_remat](body)
-    _, (post, prev_x, post_logp) = jax.lax.scan(
-        body, start, (prev_action, embeddings, is_first, noise(k_post)),
-        unroll=params.cfg.chain_unroll)
+    chain = (_posterior_chain if params.cfg.chain_param_grads is ChainParamGrads.IN_CHAIN
+             else _posterior_chain_batched_param_grads)
+    post, prev_x, post_logp = chain(params, start, prev_action, embeddings, is_first,
+                                    noise(k_post))
     prior, prior_logp = _prior_heads(params, post.h, prev_x, noise(k_prior))
     return post, prior, ObserveStats(post_logp=post_logp, prior_logp=prior_logp)
+
+
+def _posterior_chain(params: InternalModelParams, start: ModelState, prev_action: Array,
+                     embeddings: Array, is_first: Array, gumbel: Array, taps: Any = None
+                     ) -> tuple[ModelState, Array, Array]:
+    """The posterior scan of :func:`observe_sequence`: (T, B, ...) inputs -> the posteriors,
+    the (reset) previous x of each step and the posterior log-probs, all (T, B, ...).
+    ``taps``: zeros shaped like the outputs (or None), added to each step's outputs, so that
+    their cotangent is each step's whole output cotangent, the part carried to the next step
+    included (:func:`_posterior_chain_batched_param_grads`)."""
+
+    def body(state: ModelState, inp: tuple[Array, ...]) -> tuple[ModelState, Any]:
+        act, emb, first, gum, tap = inp
+        post, prev_state, post_logp = _posterior_step(params, state, act, emb, first, gum)
+        out = (post, prev_state.x, post_logp)
+        if tap is not None:
+            out = jax.tree.map(jnp.add, out, tap)
+        return out[0], out
+
+    body = _REMAT[params.cfg.chain_remat](body)
+    _, out = jax.lax.scan(body, start, (prev_action, embeddings, is_first, gumbel, taps),
+                          unroll=params.cfg.chain_unroll)
+    return out
+
+
+def _posterior_chain_batched_param_grads(
+    params: InternalModelParams, start: ModelState, prev_action: Array, embeddings: Array,
+    is_first: Array, gumbel: Array,
+) -> tuple[ModelState, Array, Array]:
+    """:func:`_posterior_chain` with ``ChainParamGrads.BATCHED`` gradients (same values).
+
+    Backward: the chain's own vector-Jacobian product with the parameters held constant
+    gives the cotangents of ``start`` and of the embeddings, and through zero ``taps`` the
+    whole output cotangent g_t of every step. The parameter gradient is then
+    sum_t J_params(step_t)^T g_t, taken as one vector-Jacobian product of
+    :func:`_posterior_step` over all T x B steps at once (their inputs are the forward
+    chain's states). ``prev_action``, ``is_first`` and ``gumbel`` are data: no cotangent."""
+    t_len, batch = is_first.shape
+
+    def run(variables: Any, start: ModelState, embeddings: Array, taps: Any):
+        return _posterior_chain(params.replace(variables=variables), start, prev_action,
+                                embeddings, is_first, gumbel, taps)
+
+    @jax.custom_vjp
+    def chain(variables: Any, start: ModelState, embeddings: Array):
+        return run(variables, start, embeddings, None)
+
+    def fwd(variables: Any, start: ModelState, embeddings: Array):
+        taps = jax.eval_shape(run, variables, start, embeddings, None)
+        taps = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), taps)
+        out, vjp = jax.vjp(lambda s, e, tp: run(variables, s, e, tp), start, embeddings, taps)
+        return out, (vjp, variables, start, embeddings, out[0])
+
+    def bwd(res: Any, g: Any):
+        vjp, variables, start, embeddings, post = res
+        d_start, d_embeddings, g_steps = vjp(g)
+        rows = t_len * batch
+
+        def flat(a: Array) -> Array:
+            return a.reshape((rows,) + a.shape[2:])
+
+        # the state each step started from: start, then the posteriors of steps 0..T-2
+        prev = jax.tree.map(lambda s, p: flat(jnp.concatenate([s[None], p[:-1]])), start, post)
+
+        def all_steps(vs: Any):
+            out_post, prev_state, logp = _posterior_step(
+                params.replace(variables=vs), prev, flat(prev_action), flat(embeddings),
+                flat(is_first), flat(gumbel))
+            return out_post, prev_state.x, logp
+
+        _, vjp_params = jax.vjp(all_steps, variables)
+        (d_variables,) = vjp_params(jax.tree.map(flat, g_steps))
+        return d_variables, d_start, d_embeddings
+
+    chain.defvjp(fwd, bwd)
+    return chain(params.variables, start, embeddings)
 
 
 _REMAT = {
