@@ -12,6 +12,8 @@
 # 18 ms per update, no single kernel above 10 % of it.
 # Run as: timeout 560 bash experiments/bench/gpu_call_s39a.sh 2>&1 | tee $OUT/log.txt
 #   (carry .whl). Comes back as $OUT/results.tar.
+# Ran in session 39 (01:10-01:16 UTC, H100) as written; a record now (tests/test_gpu_calls.py
+#   RAN): experiments/results/gpu_h100_2026-12-25_s39/bench/iteration_phases_trace/.
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
 run 540 python3 experiments/bench/iteration_bench.py --flags "$S32A_FLAGS" --variants default \

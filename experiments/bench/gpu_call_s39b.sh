@@ -12,6 +12,8 @@
 # 0.457 -> 0.40-0.43 s (238-256k env steps/s).
 # Run as: CALL_S=560 timeout 570 bash experiments/bench/gpu_call_s39b.sh 2>&1 | tee $OUT/log.txt
 #   (carry .whl). Comes back as $OUT/results.tar.
+# Ran in session 39 (01:32-01:38 UTC, H100) as written, while IN_CHAIN was the default; a
+#   record now (tests/test_gpu_calls.py RAN): experiments/results/gpu_h100_2026-12-25_s39/.
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
 CALL_S=${CALL_S:-560}

@@ -7,8 +7,9 @@ as ratios on one card in one process. Variants: ``default`` (the config of ``--p
 ``--train.model-updates 5``, the measured faster setting of the README) and ``unroll1``
 (``--model.chain-unroll 1``: the update's chain as before session 35) and ``mjx_step``
 (``--env.physics.no-reuse-mass-factor``: plain ``mjx.step``, with the integrator's repeated
-factorisation, as before session 36) and ``batched`` (``--model.chain-param-grads batched``:
-the update chain's parameter gradients after the backward chain, session 39).
+factorisation, as before session 36) and ``in_chain`` (``--model.chain-param-grads
+in_chain``: the update chain's parameter gradients inside the backward chain, as before
+session 39; session 39 timed the new default as the variant ``batched``).
 
 Rows: ``s_per_iteration`` (median of ``--iterations`` timed iterations, after the model
 updates have started), ``env_steps_per_s`` (envs × steps per env / that),
@@ -69,7 +70,7 @@ from viploco.training.trainer import Trainer
 VARIANTS = {"default": [], "updates5": ["--train.model-updates", "5"],
             "unroll1": ["--model.chain-unroll", "1"],
             "mjx_step": ["--env.physics.no-reuse-mass-factor"],
-            "batched": ["--model.chain-param-grads", "batched"]}
+            "in_chain": ["--model.chain-param-grads", "in_chain"]}
 
 
 def stream_overlap(kernels: list[dict[str, Any]], threads: dict[tuple[int, int], str],

@@ -27,10 +27,11 @@ same-card baseline of the sub-pixel form; ``depth_cnn_bench.py`` times them laye
 ``unroll1``, ``unroll4``, ``unroll8`` and ``unroll16`` (``remat_dots`` with
 ``InternalModelConfig.chain_unroll`` 1, the form before session 35, 4, the default since,
 8 or 16; ``remat_*`` take ``chain_unroll`` from the config). ``kernels_in_chain`` counts
-the bodies of the loops that run T / unroll times, i.e. per unrolled trip. ``batched`` and
-``batched_unroll1``: ``remat_dots`` (unroll from the config, or 1) with
-``InternalModelConfig.chain_param_grads`` BATCHED, the chain's weight gradients as one
-product over all T x B steps after the backward chain (session 39). Session 35 also timed ``split``: p^z's and p^x's first layers with their
+the bodies of the loops that run T / unroll times, i.e. per unrolled trip. All variants
+take ``InternalModelConfig.chain_param_grads`` from the config (BATCHED since session 39:
+the chain's weight gradients as one product over all T x B steps after the backward chain)
+except ``in_chain``: ``remat_dots`` with IN_CHAIN, autodiff's form before (session 39 timed
+the two as ``unroll4`` and ``batched`` while IN_CHAIN was the default). Session 35 also timed ``split``: p^z's and p^x's first layers with their
 embedding block computed before the chain (20.2 ms against 23.0 at unroll 1, 20.1 with
 unroll 4 against 19.4 without it); it is gone (NOTES, session 35).
 
@@ -159,11 +160,8 @@ VARIANTS = {"after_scan": rssm.observe_sequence, "in_scan": observe_sequence_in_
             "unroll4": observe_sequence_remat(im.ChainRemat.DOTS, chain_unroll=4),
             "unroll8": observe_sequence_remat(im.ChainRemat.DOTS, chain_unroll=8),
             "unroll16": observe_sequence_remat(im.ChainRemat.DOTS, chain_unroll=16),
-            "batched": observe_sequence_remat(
-                im.ChainRemat.DOTS, chain_param_grads=im.ChainParamGrads.BATCHED),
-            "batched_unroll1": observe_sequence_remat(
-                im.ChainRemat.DOTS, chain_param_grads=im.ChainParamGrads.BATCHED,
-                chain_unroll=1)}
+            "in_chain": observe_sequence_remat(
+                im.ChainRemat.DOTS, chain_param_grads=im.ChainParamGrads.IN_CHAIN)}
 CONV_FORM = {"remat_dots_dilated": "dilated"}
 """The decoder's transposed-convolution form per variant (default ``subpixel``, the
 package's): ``remat_dots_dilated`` is ``remat_dots`` with the decoder as it was before

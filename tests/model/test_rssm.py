@@ -254,7 +254,7 @@ def test_batched_chain_param_grads_equal_autodiff(params, batch) -> None:
     leaf that the chain uses has a non-zero gradient (a dropped term would show)."""
     grad = _chain_loss_grad(params, batch)
     ref_v, ref_g = grad(params.variables, (("chain_param_grads", ChainParamGrads.IN_CHAIN),))
-    assert params.cfg.chain_param_grads is ChainParamGrads.IN_CHAIN  # the default
+    assert params.cfg.chain_param_grads is ChainParamGrads.BATCHED  # the default
     for remat, unroll in ((ChainRemat.DOTS, 4), (ChainRemat.NONE, 3), (ChainRemat.NOTHING, 1)):
         changes = (("chain_param_grads", ChainParamGrads.BATCHED), ("chain_remat", remat),
                    ("chain_unroll", unroll))

@@ -208,9 +208,12 @@ class InternalModelConfig:
     ms on an H200, and its 1,684 ``memcpy32_post`` kernels gone (session 35,
     ``experiments/bench/model_update_bench.py``); 1 was the form before."""
     chain_param_grads: Annotated[ChainParamGrads, tyro.conf.EnumChoicesFromValues] = (
-        ChainParamGrads.IN_CHAIN)
+        ChainParamGrads.BATCHED)
     """Where the update's chain computes its parameter gradients (:class:`ChainParamGrads`;
-    the same gradient up to float rounding)."""
+    the same gradient up to float rounding). BATCHED: one update (paper sizes, 16 x 64)
+    21.0 -> 18.5 ms and its kernels 4,596 -> 3,609; the training iteration 0.455 -> 0.414 s
+    (225k -> 247k env steps/s) on an H100 (session 39, ``experiments/bench/
+    iteration_bench.py``, ``model_update_bench.py``); IN_CHAIN was the form before."""
 
     # --- optimiser ----------------------------------------------------------
     lr: float = 1e-4
