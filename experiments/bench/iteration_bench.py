@@ -93,6 +93,12 @@ def top_kernels(kernels: list[dict[str, Any]], iterations: int, n: int = 30) -> 
     return sorted(rows, key=lambda r: -r[2])[:n]
 
 
+def print_top_kernels(rows: list[list]) -> None:
+    """One line per [name, launches, ms] row of :func:`top_kernels`."""
+    for name, count, ms in rows:
+        print(f"  {name[:64]:64s} {count:8.1f} {ms:8.3f} ms")
+
+
 def env_replay(tr: Trainer, env_state: Any, actions: jax.Array) -> Any:
     """The env alone over one rollout: ``actions`` (T, B, na) applied from ``env_state`` in
     the rollout's groups of ``decim`` steps (depth rendered on each group's last step)."""
@@ -256,10 +262,8 @@ def main() -> None:
                 if f"phase_{name}_busy_ms" in row:
                     print(f"{name}: busy {row[f'phase_{name}_busy_ms']:.1f} ms, "
                           f"{row[f'phase_{name}_kernels']:.0f} kernels per call")
-                    for kname, count, ms in row[f"phase_{name}_top_kernels"]:
-                        print(f"  {kname[:64]:64s} {count:8.1f} {ms:8.3f} ms")
-        for name, count, ms in row.get("top_kernels", []):
-            print(f"  {name[:64]:64s} {count:8.1f} {ms:8.3f} ms")
+                    print_top_kernels(row[f"phase_{name}_top_kernels"])
+        print_top_kernels(row.get("top_kernels", []))
         write_json(rows, out, meta)                # after every variant: a crash keeps rows
     print_table(rows, ["variant", "s_per_iteration", "env_steps_per_s", "speedup_vs_first"])
 
