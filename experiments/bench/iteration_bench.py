@@ -9,7 +9,9 @@ as ratios on one card in one process. Variants: ``default`` (the config of ``--p
 (``--env.physics.no-reuse-mass-factor``: plain ``mjx.step``, with the integrator's repeated
 factorisation, as before session 36) and ``in_chain`` (``--model.chain-param-grads
 in_chain``: the update chain's parameter gradients inside the backward chain, as before
-session 39; session 39 timed the new default as the variant ``batched``).
+session 39; session 39 timed the new default as the variant ``batched``) and
+``while_solver`` (``--env.physics.no-solver-fixed-trips``: MJX's data-dependent solver loop,
+as before session 40).
 
 Rows: ``s_per_iteration`` (median of ``--iterations`` timed iterations, after the model
 updates have started), ``env_steps_per_s`` (envs × steps per env / that),
@@ -70,7 +72,8 @@ from viploco.training.trainer import Trainer
 VARIANTS = {"default": [], "updates5": ["--train.model-updates", "5"],
             "unroll1": ["--model.chain-unroll", "1"],
             "mjx_step": ["--env.physics.no-reuse-mass-factor"],
-            "in_chain": ["--model.chain-param-grads", "in_chain"]}
+            "in_chain": ["--model.chain-param-grads", "in_chain"],
+            "while_solver": ["--env.physics.no-solver-fixed-trips"]}
 
 
 def stream_overlap(kernels: list[dict[str, Any]], threads: dict[tuple[int, int], str],

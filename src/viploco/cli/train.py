@@ -63,14 +63,17 @@ ADDED_KEYS = {"env.randomization.pushes": True, "model.x_stop_gradient": False,
               "model.com_loss_normalized": False, "model.com_variance_floor": 1e-4,
               "model.prior_semi_implicit": False, "env.centerline_lookahead": None,
               "model.chain_remat": "dots", "model.chain_unroll": 4,
-              "env.physics.reuse_mass_factor": True, "model.chain_param_grads": "batched"}
+              "env.physics.reuse_mass_factor": True, "model.chain_param_grads": "batched",
+              "env.physics.solver_fixed_trips": True}
 """Config keys added after runs were saved without them, with the value that behaves as the
 code did before (a run saved without the key resumes when it has that value). Add a key
 here only when that value reproduces the old behaviour exactly (``model.chain_remat``: every
 setting computes the same values and gradients; runs before it had NONE; likewise
 ``model.chain_unroll``, to float rounding; runs before it had 1; ``model.chain_param_grads``,
 to float rounding; runs before it had IN_CHAIN; and
-``env.physics.reuse_mass_factor``: the same physics bit for bit, plain ``mjx.step`` before)."""
+``env.physics.reuse_mass_factor``: the same physics bit for bit, plain ``mjx.step`` before;
+``env.physics.solver_fixed_trips``: the same physics bit for bit on the CPU, MJX's solver loop
+before)."""
 
 
 def _saved_defaults(run_dir: Path) -> tuple[ExperimentConfig, str] | None:

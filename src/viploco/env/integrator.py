@@ -1,4 +1,5 @@
-"""One physics step: ``mjx.step``, or the same step without its redundant factorisation.
+"""One physics step: ``mjx.step``, or the same step without its redundant factorisation
+and with a fixed-length solver loop (viploco.env.fixed_solver).
 
 MJX's implicitfast integrator (``mujoco.mjx._src.forward.implicit``, mujoco 3.17) factors
 M - dt * dF/dqvel with a dense Cholesky after the forward pass, which has already factored M
@@ -11,13 +12,14 @@ give the same bits. Per physics step of Go1 that is one of MJX's five 18 x 18 fa
 :func:`make_step` returns a step that solves with ``qLD`` instead, and returns the same
 ``mjx.Data`` as ``mjx.step`` (bit for bit on the CPU: tests/env/test_integrator.py; on a GPU
 the two programs may round differently around it), or ``mjx.step``
-itself when the model is not of that kind. The check reads the compiled ``MjModel``; the
+itself when the model is not of that kind (with the fixed-length solver loop if asked). The check reads the compiled ``MjModel``; the
 env's domain randomisation (friction, masses, inertias, CoM) and the terrain's geom moves
 change none of the fields it reads.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import mujoco
@@ -26,6 +28,8 @@ from mujoco import mjx
 from mujoco.mjx._src import forward as _mjx_forward
 from mujoco.mjx._src import smooth as _mjx_smooth
 from mujoco.mjx._src import support as _mjx_support
+
+from viploco.env import fixed_solver
 
 StepFn = Callable[[mjx.Model, mjx.Data], mjx.Data]
 
@@ -48,19 +52,37 @@ def reuses_mass_factor(m: mujoco.MjModel) -> bool:
             and not _mjx_support.is_sparse(m) and velocity_derivative_is_zero(m))
 
 
-def _step_reusing_mass_factor(sys: mjx.Model, d: mjx.Data) -> mjx.Data:
+def _step_reusing_mass_factor(forward: StepFn, sys: mjx.Model, d: mjx.Data) -> mjx.Data:
     """``mjx.step`` for an implicitfast model with dF/dqvel = 0: the forward pass, then the
     integrator's acceleration M^-1 (qfrc_smooth + qfrc_constraint) from the forward pass's
     Cholesky factor of M."""
-    d = mjx.forward(sys, d)
+    d = forward(sys, d)
     qacc = _mjx_smooth.solve_m(sys, d, d.qfrc_smooth + d.qfrc_constraint)
     return _mjx_forward._advance(sys, d, d.act_dot, qacc)
 
 
-def make_step(m: mujoco.MjModel, reuse_mass_factor: bool) -> StepFn:
-    """The physics step for the MJX model put from ``m``: ``mjx.step``, or with
-    ``reuse_mass_factor`` and a model where it is exact (:func:`reuses_mass_factor`) the
-    same step without the integrator's second factorisation of M."""
+def _step_with_forward(forward: StepFn, sys: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """``mjx.step`` with another forward pass, for the Euler and implicitfast integrators
+    (which, unlike RK4, call the forward pass only once)."""
+    d = forward(sys, d)
+    if sys.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER:
+        return _mjx_forward.euler(sys, d)
+    return _mjx_forward.implicit(sys, d)
+
+
+def make_step(m: mujoco.MjModel, reuse_mass_factor: bool, solver_fixed_trips: bool = False
+              ) -> StepFn:
+    """The physics step for the MJX model put from ``m``: ``mjx.step``, or the same step
+    - with ``reuse_mass_factor`` and a model where it is exact (:func:`reuses_mass_factor`),
+      without the integrator's second factorisation of M;
+    - with ``solver_fixed_trips`` (Euler and implicitfast models), with the constraint solver's
+      loop run for a fixed number of trips (viploco.env.fixed_solver).
+    Every form returns the same ``mjx.Data``."""
+    fixed = solver_fixed_trips and m.opt.integrator in (mujoco.mjtIntegrator.mjINT_EULER,
+                                                        mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+    forward = fixed_solver.forward if fixed else mjx.forward
     if reuse_mass_factor and reuses_mass_factor(m):
-        return _step_reusing_mass_factor
+        return functools.partial(_step_reusing_mass_factor, forward)
+    if fixed:
+        return functools.partial(_step_with_forward, forward)
     return mjx.step

@@ -59,6 +59,12 @@ class PhysicsConfig:
     where it repeats the forward pass's (no damping, no velocity-dependent actuators:
     viploco.env.integrator). The same result bit for bit; one of five 18 x 18 factorisations
     per Go1 physics step fewer. False: plain ``mjx.step``."""
+    solver_fixed_trips: bool = True
+    """Run the constraint solver's loop for exactly ``solver_iterations`` trips, each kept only
+    where MJX's exit test still asks for it (viploco.env.fixed_solver), instead of MJX's
+    ``while_loop``, whose data-dependent exit makes a GPU wait on the host before every trip.
+    The same physics bit for bit (on the CPU; batched, as the env runs, or not). False: MJX's
+    loop."""
     max_contact_points: int = 32
     """Cap on contacts passed to the solver (MJX numeric ``max_contact_points``: the nearest
     ones are kept); -1 = no cap. Flat ground has fewer candidates (no effect); on tiles it

@@ -1,0 +1,95 @@
+"""MJX's forward pass with its constraint solver's loop of a fixed length.
+
+Why: ``mujoco.mjx._src.solver.solve`` (mujoco 3.17) runs the Newton (or CG) iterations in a
+``lax.while_loop`` whose exit test depends on the data: the iteration count, and the cost
+improvement and gradient against ``opt.tolerance``. XLA:GPU runs a loop whose trip count it
+cannot prove by copying the predicate to the host and blocking on it before every trip
+(its ``WhileThunk``); a loop with a known trip count runs without those waits. In viploco's
+env that is the only such loop: with ``opt.iterations`` 2 there are 3 host waits per physics
+step, 12 per Go1 policy step, 300 per training rollout of 25 steps at 4,096 envs, where the
+rollout kept the card idle ~26 ms of 243 (experiments/bench/NOTES.md, session 40).
+
+What: :func:`solve` makes the same trips as a ``lax.scan`` of exactly ``opt.iterations``
+trips, each trip kept only where the solver's own exit test still says "go on". That is what
+``vmap`` makes of MJX's loop anyway (a batched loop runs until every env has stopped, and an
+env that has stopped keeps its state), so the values are the same, bit for bit on the CPU,
+batched or not (tests/env/test_fixed_solver.py). The cost: an env batch whose every member
+converges early still pays for the remaining trips (at 4,096 envs some env practically
+always needs them all).
+
+The solver's pieces (context, line search, constraint and gradient updates) are MJX's own;
+this module only rebuilds the loop around them, and the forward pass that calls it.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from mujoco import mjx
+from mujoco.mjx._src import forward as _fwd
+from mujoco.mjx._src import math as _math
+from mujoco.mjx._src import sensor as _sensor
+from mujoco.mjx._src import solver as _solver
+from mujoco.mjx._src.types import DisableBit, SolverType
+
+
+def _trip(m: mjx.Model, d: mjx.Data, ctx: _solver.Context) -> _solver.Context:
+    """One solver iteration: line search, constraint and gradient update, new direction."""
+    ctx = _solver._linesearch(m, d, ctx)
+    prev_grad, prev_mgrad = ctx.grad, ctx.Mgrad
+    ctx = _solver._update_constraint(m, d, ctx)
+    ctx = _solver._update_gradient(m, d, ctx)
+    if m.opt.solver == SolverType.NEWTON:
+        search = -ctx.Mgrad
+    else:  # conjugate gradient with the Polak-Ribiere coefficient, clamped at 0
+        beta = jnp.dot(ctx.grad, ctx.Mgrad - prev_mgrad)
+        beta = beta / jnp.maximum(mujoco.mjMINVAL, jnp.dot(prev_grad, prev_mgrad))
+        search = -ctx.Mgrad + jnp.maximum(0, beta) * ctx.search
+    return ctx.replace(search=search, solver_niter=ctx.solver_niter + 1)
+
+
+def _go_on(m: mjx.Model, d: mjx.Data, ctx: _solver.Context) -> jax.Array:
+    """MJX's exit test, negated: () bool, whether another trip is wanted."""
+    improvement = _solver._rescale(m, d, ctx.prev_cost - ctx.cost)
+    gradient = _solver._rescale(m, d, _math.norm(ctx.grad))
+    done = ctx.solver_niter >= m.opt.iterations
+    done |= improvement < m.opt.tolerance
+    done |= gradient < m.opt.tolerance
+    return ~done
+
+
+def solve(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """``solver.solve`` with a fixed-length loop (module docstring): the constraint forces
+    and accelerations of ``d`` after at most ``opt.iterations`` solver iterations."""
+    qacc = d.qacc_smooth
+    if not m.opt.disableflags & DisableBit.WARMSTART:
+        warm = _solver.Context.create(m, d.replace(qacc=d.qacc_warmstart), grad=False)
+        smooth = _solver.Context.create(m, d.replace(qacc=d.qacc_smooth), grad=False)
+        qacc = jnp.where(warm.cost < smooth.cost, d.qacc_warmstart, d.qacc_smooth)
+    d = d.replace(qacc=qacc)
+    ctx = _solver.Context.create(m, d)
+    if m.opt.iterations == 1:  # as MJX: one iteration, without the exit test
+        ctx = _trip(m, d, ctx)
+    else:
+        def trip(c: _solver.Context, _: None) -> tuple[_solver.Context, None]:
+            go = _go_on(m, d, c)
+            return jax.tree.map(lambda new, old: jnp.where(go, new, old), _trip(m, d, c), c), None
+
+        ctx, _ = jax.lax.scan(trip, ctx, None, length=m.opt.iterations)
+    return d.tree_replace({"qfrc_constraint": ctx.qfrc_constraint, "qacc": ctx.qacc,
+                           "_impl.efc_force": ctx.efc_force})
+
+
+def forward(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """``mjx.forward`` (JAX implementation) with :func:`solve` as its constraint solver."""
+    d = _fwd.fwd_position(m, d)
+    d = _sensor.sensor_pos(m, d)
+    d = _fwd.fwd_velocity(m, d)
+    d = _sensor.sensor_vel(m, d)
+    d = _fwd.fwd_actuation(m, d)
+    d = _fwd.fwd_acceleration(m, d)
+    if d._impl.efc_J.size == 0:  # no constraints: nothing to solve
+        return d.replace(qacc=d.qacc_smooth)
+    d = jax.named_scope("solve_fixed_trips")(solve)(m, d)
+    return _sensor.sensor_acc(m, d)
