@@ -10,6 +10,8 @@
 # steps/s), busy time unchanged within 3 ms; the env alone +4 to +10 % control steps/s.
 # Run as: CALL_S=560 timeout 570 bash experiments/bench/gpu_call_s40a.sh 2>&1 | tee $OUT/log.txt
 #   (carry .whl). Comes back as $OUT/results.tar.
+# Ran in session 40 (03:10 UTC on an H200, 03:28 UTC on an H100 with CALL_S=500 IT_S=380) as
+#   written; a record now (tests/test_gpu_calls.py RAN): experiments/results/gpu_2026-12-25_s40/.
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
 CALL_S=${CALL_S:-560}

@@ -11,8 +11,11 @@ XLA's ``--xla_gpu_deterministic_ops=true`` makes those operations deterministic.
 measured it on one H100 (experiments/results/gpu_h100_2026-12-24_s38/): two evaluations
 with it agreed in all 30 cells, two without it in none; the evaluation took +19 % wall time,
 the planner's control step the same (11.4 against 11.5 ms), the training iteration +70 %
-(0.764 against 0.450 s). JAX reads ``XLA_FLAGS`` only when its backends start, i.e. at the
-first computation of the process.
+(0.764 against 0.450 s). It does not make training repeat on a GPU: in session 40 two
+training runs with it matched until the internal model's first update and differed from
+there on (experiments/results/gpu_2026-12-25_s40/; the op is not found yet,
+experiments/bench/update_repeat.py looks for it). JAX reads ``XLA_FLAGS`` only when its
+backends start, i.e. at the first computation of the process.
 """
 
 from __future__ import annotations

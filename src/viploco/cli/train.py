@@ -51,10 +51,11 @@ class TrainArgs:
     written. For fixed-length jobs (e.g. a 10-minute GPU lease); chain with --resume."""
     deterministic: bool = False
     """On a GPU, run XLA's deterministic kernels (``--xla_gpu_deterministic_ops=true``), meant
-    to make the same command and seed give the same metrics run to run and --resume continue
-    exactly on a GPU too (checked on a GPU for evaluation, not yet for training). Costly: on
-    an H100 the default iteration takes 0.764 s instead of 0.450 s (+70 %). The CPU is
-    deterministic either way. See viploco.cli.runtime."""
+    to make the same command and seed give the same metrics run to run. On an H100 that
+    holds only until the internal model's first update: two runs matched in every metric of
+    iterations 0-11 and differed from iteration 12, the first with model updates, on
+    (session 40). Costly: the default iteration takes 0.764 s instead of 0.450 s (+70 %).
+    The CPU is deterministic either way. See viploco.cli.runtime."""
 
 
 ALLOWED_TO_DIFFER = ("train.iterations", "train.checkpoint_every", "train.log_every")
