@@ -4,7 +4,9 @@
         --command "viploco-train ..." --out experiments/results/<dir>/train_go1.json
 
 ``env_steps_per_s`` is end to end: env steps of the logged iterations over their summed
-iteration wall time (rollout with the internal model in the loop, PPO and model updates;
+iteration wall time (``perf/iteration_s``; since session 40, with one iteration running
+ahead between checkpoints, from the previous iteration's end to this one's, after a save
+from this one's dispatch; rollout with the internal model in the loop, PPO and model updates;
 the first iteration, which carries the compilation, is left out and reported separately as
 ``first_iteration_s``; so is the first iteration of every ``--resume`` segment).
 ``env_steps_per_s_wall`` is the same over wall-clock time instead: what happens between

@@ -63,8 +63,8 @@ def main(argv: list[str] | None = None) -> None:
         from viploco.cli.runtime import request_deterministic_ops
         request_deterministic_ops()
     import jax
-
     from model_update_bench import random_batch
+
     from viploco import model as im
     from viploco.bench.common import device_name, run_metadata, write_json
     from viploco.bench.planner_bench import fresh_model

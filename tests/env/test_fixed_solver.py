@@ -78,7 +78,7 @@ def test_batched_fixed_loop_is_bitwise_mjx_loop_and_has_known_trip_counts(monkey
 
 def test_one_iteration_matches_mjx():
     """One iteration: MJX runs it without the exit test; one env, not batched."""
-    phys = dict(solver_iterations=1)
+    phys = {"solver_iterations": 1}
     env_while = build_env("go1", "rough_flat",
                           physics=PhysicsConfig(solver_fixed_trips=False, **phys))
     env_fixed = build_env("go1", "rough_flat", physics=PhysicsConfig(**phys))

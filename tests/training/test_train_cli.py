@@ -148,7 +148,7 @@ def test_nan_stops_run_and_keeps_last_checkpoint(tmp_path, monkeypatch, capsys):
         def poisoned(ts):
             ts, m = inner(ts)
             m = dict(m)
-            if int(ts.iteration) >= 2:
+            if int(ts.iteration) >= 3:
                 m["ppo/value_loss"] = float("nan")
             return ts, m
 
@@ -157,24 +157,35 @@ def test_nan_stops_run_and_keeps_last_checkpoint(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(trainer_mod.Trainer, "__init__", patched)
     out = tmp_path / "nan"
     with pytest.raises(SystemExit) as e:
-        _train("--out", out, "--iterations", 3)
+        # saves after iterations 1 and 3; iteration 2 (the first bad one) is no save, so
+        # iteration 3 is already running when its metrics are read
+        _train("--out", out, "--iterations", 5, "--train.checkpoint-every", 2)
     assert e.value.code == 3
     err = capsys.readouterr().err
-    assert "ppo/value_loss" in err
+    assert "ppo/value_loss" in err and "iteration 2" in err
     steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
-    assert steps == [1], steps  # the checkpoint after the last good iteration
+    assert steps == [2], steps  # the checkpoint after the last good save
+    assert [r["step"] for r in read_jsonl(out / "metrics.jsonl")] == [0, 1]
 
 
-def test_time_limit_stops_cleanly_with_checkpoint_and_policy(tmp_path):
-    """--time-limit-s: the iteration in flight finishes, then checkpoint + bundle, then stop."""
+def test_time_limit_stops_cleanly_with_checkpoint_and_policy(tmp_path, smoke_run):
+    """--time-limit-s: the iteration in flight finishes, then checkpoint + bundle, then stop.
+    Between saves one iteration runs ahead (the next is dispatched before this one's metrics
+    are read), so when the limit is seen after iteration 0, iteration 1 is in flight: two
+    iterations run, with the same metrics as the smoke run's, which saves after every
+    iteration and so never runs ahead."""
     from viploco.training.export import BUNDLE_MARKER
 
     run = tmp_path / "limited"
     _train("--out", run, "--iterations", 50, "--train.checkpoint-every", 100,
            "--time-limit-s", 0.001, "--no-tensorboard")
     rows = read_jsonl(run / "metrics.jsonl")
-    assert [r["step"] for r in rows] == [0]
+    assert [r["step"] for r in rows] == [0, 1]
     marker = json.loads((run / "policy" / BUNDLE_MARKER).read_text())
-    assert marker["iteration"] == 1 and marker["robot"] == "go1"
+    assert marker["iteration"] == 2 and marker["robot"] == "go1"
+    for ra, rb in zip(read_jsonl(smoke_run / "metrics.jsonl"), rows):
+        for k in rb:
+            if not k.startswith(("wall_time", "perf/")):
+                assert ra[k] == rb[k] or (ra[k] != ra[k] and rb[k] != rb[k]), (rb["step"], k)
     with pytest.raises(SystemExit):
         _train("--out", tmp_path / "bad", "--time-limit-s", 0)

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Annotated
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import tyro
 
@@ -48,7 +49,9 @@ class TrainArgs:
     time_limit_s: float | None = None
     """Stop cleanly once this many seconds have passed since the start (compilation
     included): the iteration in flight finishes, then a checkpoint and the policy bundle are
-    written. For fixed-length jobs (e.g. a 10-minute GPU lease); chain with --resume."""
+    written. Between checkpoints one iteration runs ahead of the one being logged, so the one
+    in flight is usually the next. For fixed-length jobs (e.g. a 10-minute GPU lease); chain
+    with --resume."""
     deterministic: bool = False
     """On a GPU, run XLA's deterministic kernels (``--xla_gpu_deterministic_ops=true``), meant
     to make the same command and seed give the same metrics run to run. On an H100 that
@@ -155,12 +158,22 @@ def run(args: TrainArgs) -> Path:
     with ckpt, MetricsLogger(run_dir, tensorboard=args.tensorboard,
                              resume_step=start - 1 if start else None) as logger, \
             ProgressBar(total, start=start) as bar:
-        t_start = time.perf_counter()
+        t_start = t_prev = time.perf_counter()
+        # One iteration runs ahead: the next one is dispatched before this one's metrics are
+        # read and logged, so the device is not idle while the host fetches, checks and
+        # writes them and launches the next program. Not when this iteration's state is to be
+        # saved (the iteration donates its input state) or the run is to stop after it.
+        ahead = trainer.iteration(ts) if start < total else None
+        stop = False  # the time limit has passed: the iteration in flight is the last one
         for it in range(start, total):
-            t0 = time.perf_counter()
-            ts, metrics = trainer.iteration(ts)
+            ts, metrics = ahead
+            env_steps = jnp.copy(ts.env_steps)  # read after ts is donated to the next one
+            last = it + 1 == total or stop
+            save = (it + 1) % cfg.train.checkpoint_every == 0 or last
+            ahead = None if save else trainer.iteration(ts)
             metrics = jax.device_get(metrics)
-            dt = time.perf_counter() - t0
+            t_done = time.perf_counter()
+            dt, t_prev = t_done - t_prev, t_done  # from the previous iteration's end
             losses = {k: v for k, v in metrics.items() if k.startswith(loss_first)}
             try:
                 check_finite(losses, it)
@@ -173,26 +186,31 @@ def run(args: TrainArgs) -> Path:
             if peak is not None:
                 metrics["perf/peak_device_mem_gb"] = peak / 2**30
             metrics.update({"perf/env_steps_per_s": sps, "perf/iteration_s": dt,
-                            "perf/env_steps": float(np.asarray(ts.env_steps)),
+                            "perf/env_steps": float(np.asarray(env_steps)),
                             "perf/wall_s": time.perf_counter() - t_start})
             logger.log(it, metrics)
             bar.update(it, sps, metrics.get("episode/return", float("nan")),
                        metrics.get("terrain/mean_level", float("nan")))
             out_of_time = (args.time_limit_s is not None
                            and time.perf_counter() - t_launch >= args.time_limit_s)
-            last = it + 1 == total or out_of_time
-            if (it + 1) % cfg.train.checkpoint_every == 0 or last:
+            if out_of_time and not save:  # the next iteration is in flight: it ends the run
+                stop = True
+                continue
+            if save or out_of_time:
                 # the small bundle first: exported while the checkpoint's background write
                 # runs, it took 0.4-0.9 s instead of 0.1 s (2-core CPU, 91 MB state)
                 export_policy(trainer, ts, run_dir / "policy")
                 ckpt.save(it + 1, ts, {"robot": cfg.robot, "iteration": it + 1,
                                        "env_steps": metrics["perf/env_steps"]})
-                if last:
+                if last or out_of_time:
                     ckpt.wait_until_finished()  # the final checkpoint is on disk
-            if out_of_time:
+            if out_of_time or (stop and last):
                 bar.write(f"time limit of {args.time_limit_s:.0f} s reached after iteration "
                           f"{it + 1}; checkpoint and policy saved (continue with --resume)")
                 break
+            if not last and ahead is None:  # after a save: start the next iteration now
+                t_prev = time.perf_counter()  # its time leaves the save out, as before
+                ahead = trainer.iteration(ts)
     print(f"run folder: {run_dir}", flush=True)
     return run_dir
 
