@@ -11,7 +11,8 @@ factorisation, as before session 36) and ``in_chain`` (``--model.chain-param-gra
 in_chain``: the update chain's parameter gradients inside the backward chain, as before
 session 39; session 39 timed the new default as the variant ``batched``) and
 ``while_solver`` (``--env.physics.no-solver-fixed-trips``: MJX's data-dependent solver loop,
-as before session 40).
+as before session 40) and ``ppo_bf16`` (``--ppo.matmul-precision bf16``: PPO's update with
+bf16 matrix products, an option since session 40).
 
 Rows: ``s_per_iteration`` (median of ``--iterations`` timed iterations, after the model
 updates have started), ``env_steps_per_s`` (envs × steps per env / that),
@@ -73,7 +74,8 @@ VARIANTS = {"default": [], "updates5": ["--train.model-updates", "5"],
             "unroll1": ["--model.chain-unroll", "1"],
             "mjx_step": ["--env.physics.no-reuse-mass-factor"],
             "in_chain": ["--model.chain-param-grads", "in_chain"],
-            "while_solver": ["--env.physics.no-solver-fixed-trips"]}
+            "while_solver": ["--env.physics.no-solver-fixed-trips"],
+            "ppo_bf16": ["--ppo.matmul-precision", "bf16"]}
 
 
 def stream_overlap(kernels: list[dict[str, Any]], threads: dict[tuple[int, int], str],

@@ -4,10 +4,14 @@ import re
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
+import pytest
+from mujoco import mjx
 
 from viploco.env import fixed_solver
 from viploco.env.factory import build_env
+from viploco.env.integrator import make_step
 from viploco.robots.model import PhysicsConfig
 
 SUBSTEPS = 40  # 0.2 s: the standing envs are in contact, the dropped one is still falling
@@ -90,3 +94,29 @@ def test_one_iteration_matches_mjx():
                                               length=20)[0])(d0)
 
     _assert_same(run(env_while.physics_step), run(env_fixed.physics_step))
+
+
+@pytest.mark.parametrize("integrator", ["Euler", "implicitfast", "RK4"])
+def test_make_step_keeps_mjx_physics_for_every_integrator(integrator):
+    """A tilted box dropped on a plane (corner contacts that take the solver more than one
+    iteration), 60 steps: the fixed loop (Euler, implicitfast without the mass-factor reuse)
+    or plain ``mjx.step`` (RK4, whose stages call the forward pass again) gives
+    ``mjx.step``'s bits. (A loop stopping every contact after one trip fails here.)"""
+    m = mujoco.MjModel.from_xml_string(f"""
+<mujoco><option integrator="{integrator}" iterations="3"/><worldbody>
+  <geom type="plane" size="1 1 0.1"/>
+  <body pos="0 0 0.08" euler="20 10 0"><freejoint/><geom type="box" size="0.05 0.04 0.03"/>
+  </body>
+</worldbody></mujoco>""")
+    step = make_step(m, reuse_mass_factor=False, solver_fixed_trips=True)
+    assert (step is mjx.step) == (integrator == "RK4")
+    sys = mjx.put_model(m, impl="jax")
+    d0 = mjx.make_data(sys)
+
+    def run(f):
+        return jax.jit(lambda d: jax.lax.scan(lambda d, _: (f(sys, d), None), d, None,
+                                              length=60)[0])(d0)
+
+    a, b = run(mjx.step), run(step)
+    assert float(jnp.abs(a._impl.efc_force).max()) > 0.0   # the box is on the plane
+    _assert_same(a, b)

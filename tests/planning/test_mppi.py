@@ -42,6 +42,7 @@ from viploco.planning.mppi import (
     trust_region,
     warm_start,
 )
+from viploco.precision import dot_precisions
 
 TARGET = jnp.array([0.8, -0.5])
 INF = float("inf")
@@ -577,19 +578,6 @@ def test_unrolled_planner_has_no_rolled_loops():
         [("scan", h)] * 5 + [("scan", n)])
 
 
-def _dot_precisions(jaxpr) -> list:
-    """``precision`` of every dot_general in ``jaxpr`` (recursively)."""
-    out = []
-    for eqn in jaxpr.eqns:
-        if eqn.primitive.name == "dot_general":
-            out.append(eqn.params["precision"])
-        for v in eqn.params.values():
-            for sub in v if isinstance(v, tuple) else (v,):
-                if hasattr(sub, "eqns"):
-                    out += _dot_precisions(getattr(sub, "jaxpr", sub))
-    return out
-
-
 def test_matmul_precision_reaches_every_product_of_the_plan():
     """With ``matmul_precision`` set, every matrix product traced inside the plan (here the
     toy reward's) carries that dot algorithm; the default leaves them to the backend."""
@@ -598,7 +586,7 @@ def test_matmul_precision_reaches_every_product_of_the_plan():
     args = (PARAMS, init_plan_state(SMALL, 2), Y0, jax.random.PRNGKey(0), mat, _limits())
 
     def precisions(cfg):
-        return _dot_precisions(jax.make_jaxpr(plan, static_argnums=(4, 6))(*args, cfg).jaxpr)
+        return dot_precisions(jax.make_jaxpr(plan, static_argnums=(4, 6))(*args, cfg).jaxpr)
 
     default = precisions(SMALL)
     assert default and all(p is None for p in default)

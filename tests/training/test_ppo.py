@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from policy_obs_helpers import DIMS, make_obs
 
+from viploco.precision import MatmulPrecision, dot_precisions
 from viploco.training.networks import (
     PolicyObs,
     actor_dist,
@@ -243,6 +244,32 @@ def test_first_minibatch_step_keeps_the_learning_rate(params):
     *_, new_lr, _, metrics = once(params, opt_state, lr, jax.random.PRNGKey(3))
     assert float(metrics["approx_kl"]) == pytest.approx(0.0, abs=1e-6)
     assert float(new_lr) == pytest.approx(cfg.learning_rate)
+
+
+def test_matmul_precision_reaches_every_product_of_the_update(params):
+    """``PPOConfig.matmul_precision`` sets the dot algorithm of every matrix product that
+    ``ppo_update`` traces (the loss's forward and backward passes); the default leaves them
+    to the backend. (BF16 means the backend default on the CPU: F32 is checked here.)"""
+    obs = make_obs(0, 8)
+    batch = PPOBatch(obs, jnp.zeros((8, DIMS.action)), jnp.zeros(8), jnp.zeros(8), jnp.ones(8),
+                     jnp.ones(8), jnp.zeros((8, 3)))
+
+    def precisions(cfg):
+        opt_state = make_ppo_optimizer(cfg).init(params)
+        fn = functools.partial(ppo_update, cfg=cfg)
+        jaxpr = jax.make_jaxpr(fn)(params, opt_state, jnp.float32(1e-3), batch,
+                                   jax.random.PRNGKey(0))
+        return dot_precisions(jaxpr.jaxpr)
+
+    cfg = PPOConfig(num_epochs=1, num_minibatches=2)
+    default = precisions(cfg)
+    assert default and all(p is None for p in default)
+    f32 = precisions(dataclasses.replace(cfg, matmul_precision=MatmulPrecision.F32))
+    assert len(f32) == len(default)
+    assert {str(p) for p in f32} == {"F32_F32_F32"}
+    assert PPOConfig(matmul_precision="bf16").matmul_precision is MatmulPrecision.BF16
+    with pytest.raises(ValueError, match="matmul_precision"):
+        PPOConfig(matmul_precision="fp8")
 
 
 def test_ppo_update_rejects_indivisible_batch(params):

@@ -11,10 +11,10 @@ give the same bits. Per physics step of Go1 that is one of MJX's five 18 x 18 fa
 
 :func:`make_step` returns a step that solves with ``qLD`` instead, and returns the same
 ``mjx.Data`` as ``mjx.step`` (bit for bit on the CPU: tests/env/test_integrator.py; on a GPU
-the two programs may round differently around it), or ``mjx.step``
-itself when the model is not of that kind (with the fixed-length solver loop if asked). The check reads the compiled ``MjModel``; the
-env's domain randomisation (friction, masses, inertias, CoM) and the terrain's geom moves
-change none of the fields it reads.
+the two programs may round differently around it), or ``mjx.step`` itself when the model is
+not of that kind (with the fixed-length solver loop if asked). The check reads the compiled
+``MjModel``; the env's domain randomisation (friction, masses, inertias, CoM) and the
+terrain's geom moves change none of the fields it reads.
 """
 
 from __future__ import annotations

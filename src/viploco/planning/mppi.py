@@ -112,7 +112,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import enum
 import functools
 import math
 from collections.abc import Callable
@@ -125,6 +124,8 @@ from flax import struct
 
 from viploco.enum_fields import coerce_enum
 from viploco.planning.constraints import ConstraintLimits, constraint_violation
+from viploco.precision import MatmulPrecision, dot_algorithm  # noqa: F401  (re-exported)
+from viploco.precision import matmul_scope as precision_scope
 
 Params = Any
 """Model parameters (any pytree)."""
@@ -171,39 +172,11 @@ class PlannerModel:
     ``MPPIConfig.discount`` is set. None: the model does not say (then the config must)."""
 
 
-class MatmulPrecision(enum.Enum):
-    """How the planner's matrix products are computed (the model's weights stay float32)."""
-
-    DEFAULT = "default"
-    """The backend's default for float32: TF32 tensor cores on recent NVIDIA GPUs, float32
-    on CPU."""
-    BF16 = "bf16"
-    """bfloat16 inputs, float32 accumulation (``BF16_BF16_F32``): twice the tensor-core rate
-    of TF32 on an H100; on CPU the backend default (float32)."""
-    F32 = "f32"
-    """True float32 (``F32_F32_F32``), the slowest; for checking the others."""
-
-
-def dot_algorithm(precision: MatmulPrecision, backend: str) -> str | None:
-    """The dot algorithm that ``precision`` means on ``backend`` (None: the backend default).
-
-    XLA:CPU has no bf16 dot algorithm for every product shape (and computes bf16 requests in
-    float32 where it has one), so BF16 is the default there."""
-    if precision is MatmulPrecision.F32:
-        return "F32_F32_F32"
-    if precision is MatmulPrecision.BF16 and backend != "cpu":
-        return "BF16_BF16_F32"
-    return None
-
-
 def matmul_scope(cfg: MPPIConfig) -> contextlib.AbstractContextManager:
     """Context that traces matrix products at ``cfg.matmul_precision`` on the default backend
     (used by :func:`plan`; wrap other planner pieces traced on their own, e.g. in benchmarks,
     the same way)."""
-    algorithm = dot_algorithm(cfg.matmul_precision, jax.default_backend())
-    if algorithm is None:
-        return contextlib.nullcontext()
-    return jax.default_matmul_precision(algorithm)
+    return precision_scope(cfg.matmul_precision)
 
 
 @dataclasses.dataclass(frozen=True)

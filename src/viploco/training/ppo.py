@@ -21,12 +21,16 @@ its KL is 0 up to float noise and would always raise the rate ×1.5 (rsl_rl skip
 from __future__ import annotations
 
 import dataclasses
+from typing import Annotated
 
 import jax
 import jax.numpy as jnp
 import optax
+import tyro
 from flax import struct
 
+from viploco.enum_fields import coerce_enum
+from viploco.precision import MatmulPrecision, matmul_scope
 from viploco.training.networks import (
     ActorCriticParams,
     PolicyObs,
@@ -64,8 +68,16 @@ class PPOConfig:
     """Weight of the history encoder's base-velocity MSE."""
     normalize_advantages: bool = True
     """Normalise advantages over the whole rollout once per update (rsl_rl)."""
+    matmul_precision: Annotated[MatmulPrecision, tyro.conf.EnumChoicesFromValues] = (
+        MatmulPrecision.DEFAULT)
+    """How the update's matrix products (the actor's and critic's forward and backward passes
+    inside the PPO epochs) are computed; the rollout's are the backend default either way.
+    ``bf16`` halves their tensor-core cost on a GPU but changes PPO's numerics (the first
+    minibatch's ratio is no longer 1 to float32 rounding); an option to measure, not yet
+    checked against the default's learning curve (experiments/bench/NOTES.md, session 40)."""
 
     def __post_init__(self) -> None:
+        coerce_enum(self, "matmul_precision", MatmulPrecision)
         if not 0.0 < self.gamma <= 1.0 or not 0.0 <= self.gae_lambda <= 1.0:
             raise ValueError(f"PPOConfig needs 0 < gamma <= 1 and 0 <= gae_lambda <= 1, got "
                              f"gamma={self.gamma}, gae_lambda={self.gae_lambda}.")
@@ -293,7 +305,8 @@ def ppo_update(
     def minibatch_step(carry, inp: tuple[PPOBatch, Array]):
         params, opt_state, lr = carry
         minibatch, first = inp
-        grads, metrics = grad_fn(params, minibatch, cfg)
+        with matmul_scope(cfg.matmul_precision):  # the loss's products and their gradients
+            grads, metrics = grad_fn(params, minibatch, cfg)
         # the first step's KL compares the rollout policy with itself: no signal
         lr = jnp.where(first, lr, adapt_learning_rate(lr, metrics["approx_kl"], cfg))
         opt_state = opt_state._replace(
