@@ -7,7 +7,9 @@ cannot prove by copying the predicate to the host and blocking on it before ever
 (its ``WhileThunk``); a loop with a known trip count runs without those waits. In viploco's
 env that is the only such loop: with ``opt.iterations`` 2 there are 3 host waits per physics
 step, 12 per Go1 policy step, 300 per training rollout of 25 steps at 4,096 envs, where the
-rollout kept the card idle ~26 ms of 243 (experiments/bench/NOTES.md, session 40).
+rollout kept an H100 idle ~26 ms of 243 (session 39's profile). Measured with this module
+(experiments/results/gpu_2026-12-25_s40/): the env alone on mixed terrain +2.2 % (H100) and
++3.9 % (H200) control steps/s; the training iteration -6 ms on an H200, unchanged on an H100.
 
 What: :func:`solve` makes the same trips as a ``lax.scan`` of exactly ``opt.iterations``
 trips, each trip kept only where the solver's own exit test still says "go on". That is what
