@@ -16,8 +16,8 @@ trips, each trip kept only where the solver's own exit test still says "go on". 
 ``vmap`` makes of MJX's loop anyway (a batched loop runs until every env has stopped, and an
 env that has stopped keeps its state), so the values are the same, bit for bit on the CPU,
 batched or not (tests/env/test_fixed_solver.py). The cost: an env batch whose every member
-converges early still pays for the remaining trips (at 4,096 envs some env practically
-always needs them all).
+converges early still pays for the remaining trips (at 4,096 envs the card's busy time per
+training iteration was the same with either loop, on an H100 and an H200).
 
 The solver's pieces (context, line search, constraint and gradient updates) are MJX's own;
 this module only rebuilds the loop around them, and the forward pass that calls it.
