@@ -5,7 +5,9 @@
 # (1) iteration_bench.py --variants default,ppo_bf16 (one process; s32a's five options).
 #   Session 39's profile: PPO busy 36.8 ms per iteration, its GEMMs ~11 ms of it (TF32).
 #   Prediction (NOTES, session 40): ppo_bf16 -3 to -6 ms per iteration (only the GEMMs'
-#   tensor-core time halves; the loss's elementwise work and the optimizer stay).
+#   tensor-core time halves; the loss's elementwise work and the optimizer stay). The rows'
+#   s_per_iteration_back_to_back (new: no host wait between iterations, as the run-ahead
+#   trainer runs them) 2-8 ms below s_per_iteration.
 # (2) experiments/bench/update_repeat.py: one update's loss and gradient, 3 repeats in one
 #   process from one compiled program, compared leaf by leaf with the first; with and
 #   without --deterministic (one process each). Session 40's two training runs under

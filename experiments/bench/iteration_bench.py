@@ -15,7 +15,11 @@ as before session 40) and ``ppo_bf16`` (``--ppo.matmul-precision bf16``: PPO's u
 bf16 matrix products, an option since session 40).
 
 Rows: ``s_per_iteration`` (median of ``--iterations`` timed iterations, after the model
-updates have started), ``env_steps_per_s`` (envs × steps per env / that),
+updates have started; each is waited for before the next is dispatched),
+``s_per_iteration_back_to_back`` (the mean of as many more dispatched back to back, waited
+for once at the end: the card never waits for the host between them, as in
+``viploco-train`` between checkpoints since session 40), ``env_steps_per_s`` (envs × steps
+per env / ``s_per_iteration``),
 ``first_iteration_s`` (compile + run), ``speedup_vs_first`` (against the first variant) and,
 with ``--trace K``, the device's busy time per stream line over K profiled iterations
 (``busy_ms_by_stream``), as a union (``busy_ms``), the time two streams ran kernels at
@@ -194,11 +198,19 @@ def bench_variant(argv: list[str], iterations: int, trace: int,
         jax.block_until_ready(met)
         times.append(time.perf_counter() - t)
     s_it = statistics.median(times)
+    # the same number of iterations dispatched back to back, one wait at the end: the card
+    # never waits for the host between them (as viploco-train runs them between checkpoints)
+    t = time.perf_counter()
+    for _ in range(iterations):
+        ts, met = tr.iteration(ts)
+    jax.block_until_ready(met)
+    back_to_back = (time.perf_counter() - t) / iterations
     steps = cfg.train.num_envs * cfg.ppo.steps_per_env
     row: dict[str, Any] = {
         "device": device_name(), "robot": cfg.robot, "envs": cfg.train.num_envs,
         "model_updates": cfg.train.model_updates,
         "s_per_iteration": s_it, "s_per_iteration_min": min(times),
+        "s_per_iteration_back_to_back": back_to_back,
         "env_steps_per_s": steps / s_it, "first_iteration_s": first_s,
         "warm_iterations": warm, "timed_iterations": iterations,
         "model_loss_last": float(met["model/loss"]) if "model/loss" in met else None}
@@ -270,7 +282,8 @@ def main() -> None:
                     print_top_kernels(row[f"phase_{name}_top_kernels"])
         print_top_kernels(row.get("top_kernels", []))
         write_json(rows, out, meta)                # after every variant: a crash keeps rows
-    print_table(rows, ["variant", "s_per_iteration", "env_steps_per_s", "speedup_vs_first"])
+    print_table(rows, ["variant", "s_per_iteration", "s_per_iteration_back_to_back",
+                       "env_steps_per_s", "speedup_vs_first"])
 
 
 if __name__ == "__main__":
