@@ -10,13 +10,15 @@
 #   tensor-core time halves; the loss's elementwise work and the optimizer stay). The rows'
 #   s_per_iteration_back_to_back (new: no host wait between iterations, as the run-ahead
 #   trainer runs them) 2-8 ms below s_per_iteration.
-# (2) viploco-bench env, mixed terrain, 4096 envs: the default, then XLA_FLAGS="$CMDBUF"
-#   (another process). In session 37 $CMDBUF made the iteration 8 ms slower, while the
-#   solver's loop still had a data-dependent exit (a conditional graph node per trip). XLA
-#   unrolls a command-buffer loop whose trip count it knows, which since session 40 is every
-#   loop of the env step (the solver's and the line searches' trips, the substeps).
-#   Prediction: +0 to +15 % control steps/s with $CMDBUF; if below +0, the loops' graph
-#   launches are not what keeps the card idle in the rollout.
+# (2) viploco-bench env, mixed terrain, 4096 envs: the default, then (other processes)
+#   XLA_FLAGS="$CMDBUF --xla_gpu_command_buffer_unroll_loops=true" and "$CMDBUF" alone. In
+#   session 37 $CMDBUF made the iteration 8 ms slower, while the solver's loop still had a
+#   data-dependent exit (a conditional graph node per trip). With unroll_loops (default off)
+#   XLA unrolls a command-buffer loop whose trip count it knows into the graph, which since
+#   session 40 is every loop of the env step (the solver's and the line searches' trips, the
+#   substeps). Prediction: +0 to +15 % control steps/s with the unrolled graphs, less with
+#   $CMDBUF alone; if neither gains, the loops' graph launches are not what keeps the card
+#   idle in the rollout. (If XLA does not know the flag, that process aborts and says so.)
 # (3) experiments/bench/update_repeat.py: one update's loss and gradient, 3 repeats in one
 #   process from one compiled program, compared leaf by leaf with the first; with and
 #   without --deterministic (one process each). Session 40's two training runs under
@@ -35,6 +37,8 @@ run ${IT_S:-330} python3 experiments/bench/iteration_bench.py --flags "$S32A_FLA
   --variants default,ppo_bf16 --iterations ${ITERS:-8} --trace 1 --out $OUT/bench/iteration_s41a
 ENV="$B env --robot go1 --envs 4096 --steps 40 --repeats 3 --terrain mixed --no-bare"
 [ $(left) -ge 60 ] && run 60 $ENV --out $OUT/bench/env_go1_mixed_default.json
+[ $(left) -ge 60 ] && XLA_FLAGS="$CMDBUF --xla_gpu_command_buffer_unroll_loops=true" run 60 \
+  $ENV --out $OUT/bench/env_go1_mixed_cmdbuf_unroll.json
 [ $(left) -ge 60 ] && XLA_FLAGS="$CMDBUF" run 60 $ENV --out $OUT/bench/env_go1_mixed_cmdbuf.json
 L=$(left); [ $L -ge 90 ] && run $((L < 110 ? L : 110)) python3 experiments/bench/update_repeat.py \
   --deterministic --out $OUT/bench/repeat_det
