@@ -15,8 +15,8 @@ from viploco.env.integrator import make_step
 from viploco.robots.model import PhysicsConfig
 
 SUBSTEPS = 40  # 0.2 s: the standing envs are in contact, the dropped one is still falling
-ITERATIONS = 4  # more than the default 2 and, with
-TOLERANCE = 1e-4  # a looser exit test than MuJoCo's 1e-8, envs stop after different trips
+ITERATIONS = 4  # more than the default 2, and an exit tolerance looser than MuJoCo's 1e-8:
+TOLERANCE = 1e-4  # meant to let the exit test, not the trip count, end some envs' solves
 
 
 def _batch_rollout(env, step):
