@@ -14,6 +14,11 @@ between, and a restart (``is_first``) for envs that were just reset.
     acting closed-loop at 50 Hz and the planner shifts it by how far its optimised first
     action moved from the model policy's own first action. With M = 0, M_π = 1 and one
     elite the offset is 0 and the controller is the expert actor exactly.
+  - ``FIRST_STEP``: the same offset at the model step's first policy step only; the expert
+    acts alone at the other ``model_decimation - 1``. This is what the model's action means:
+    the internal model is trained on the action of each model step's first policy step, with
+    the expert acting for the rest of the step, so a plan scores exactly that. RESIDUAL
+    applies the scored offset for the whole model step.
   - ``DIRECT``: a_0 itself, held for the model step (the planner drives the robot alone).
 
   Why the default is RESIDUAL: the planner's policy prior is the internal policy π_φ, which
@@ -141,7 +146,12 @@ def make_controller(bundle: PolicyBundle, trainer: Any, planner: str,
         pobs = trainer.policy_obs(norm, env_state, s.feature)
         expert = actor_dist(params, pobs).mean()
         if planner == "mppi":
-            planned = s.held_action if direct else expert + s.held_action
+            if direct:
+                planned = s.held_action
+            elif application == PlanApplication.FIRST_STEP:
+                planned = jnp.where(tick, expert + s.held_action, expert)
+            else:
+                planned = expert + s.held_action
             # an env reset since the last model step (still is_first) has no plan of its own
             # yet: the held action is its previous episode's, so the expert acts alone
             a = jnp.where(s.is_first[:, None], expert, planned)

@@ -10,8 +10,10 @@ import enum
 
 
 class PlanApplication(enum.Enum):
-    """RESIDUAL: expert action + (plan a_0 − μ_RL[0]) at every policy step; DIRECT: a_0 itself,
-    held for the model step."""
+    """RESIDUAL: expert action + (plan a_0 − μ_RL[0]) at every policy step; FIRST_STEP: the
+    same offset at the model step's first policy step only, the expert alone at the others;
+    DIRECT: a_0 itself, held for the model step."""
 
     RESIDUAL = "residual"
+    FIRST_STEP = "first_step"
     DIRECT = "direct"
