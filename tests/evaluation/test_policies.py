@@ -79,3 +79,9 @@ def test_residual_offset_is_held_per_model_step_and_a_reset_env_replans_from_scr
     s0 = mppi_ctrl.init(key, state)
     fresh, _, _ = act(s0, states[decim], jax.random.fold_in(key, decim))
     np.testing.assert_allclose(residual[decim, 0], np.asarray(fresh)[0], atol=1e-5)
+    # FIRST_STEP: the same offset at the model step's first policy step, none at the others
+    first_step, held_fs, _ = run(make_controller(bundle, trainer, "mppi", small,
+                                                 PlanApplication.FIRST_STEP))
+    np.testing.assert_allclose(held_fs[0][1], held[0][1], atol=1e-6)   # the same plan
+    np.testing.assert_allclose(first_step[0, 1] - expert[0, 1], held[0][1], atol=1e-5)
+    np.testing.assert_allclose(first_step[1:decim, 1], expert[1:decim, 1], atol=1e-6)

@@ -75,8 +75,9 @@ class EvalArgs:
     plan_application: Annotated[PlanApplication, tyro.conf.EnumChoicesFromValues] = (
         PlanApplication.RESIDUAL)
     """With --planner mppi: 'residual' (the expert actor acts at 50 Hz, shifted by the plan's
-    first action minus the model policy's; see viploco.evaluation.policies) or 'direct' (the
-    plan's first action itself, held for the 0.1 s model step)."""
+    first action minus the model policy's; see viploco.evaluation.policies), 'first_step'
+    (that shift at the model step's first policy step only, the action the internal model
+    scores) or 'direct' (the plan's first action itself, held for the 0.1 s model step)."""
     mppi: MPPIConfig = MPPIConfig()
     """Planner settings. The smoke preset uses a small search (M 32, N 2, M_pi 4, K 8) unless
     one of --mppi.num-samples, --mppi.iterations, --mppi.policy-samples, --mppi.num-elites is
