@@ -29,7 +29,6 @@ from viploco.planning.mppi import (
     _feasible,
     _rollout,
     _weighted,
-    dot_algorithm,
     draw_step_noise,
     evaluate,
     fit_gaussian,
@@ -596,10 +595,3 @@ def test_matmul_precision_reaches_every_product_of_the_plan():
     assert MPPIConfig(matmul_precision="f32").matmul_precision is MatmulPrecision.F32
     with pytest.raises(ValueError, match="matmul_precision"):
         MPPIConfig(matmul_precision="fp8")
-
-
-def test_dot_algorithm_per_backend():
-    assert dot_algorithm(MatmulPrecision.BF16, "gpu") == "BF16_BF16_F32"
-    assert dot_algorithm(MatmulPrecision.BF16, "cpu") is None   # XLA:CPU lacks it for some dots
-    assert dot_algorithm(MatmulPrecision.F32, "cpu") == "F32_F32_F32"
-    assert dot_algorithm(MatmulPrecision.DEFAULT, "gpu") is None

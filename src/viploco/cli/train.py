@@ -196,19 +196,20 @@ def run(args: TrainArgs) -> Path:
             if out_of_time and not save:  # the next iteration is in flight: it ends the run
                 stop = True
                 continue
-            if save or out_of_time:
+            timed_out = out_of_time or stop  # from here on, out_of_time implies save
+            if save:
                 # the small bundle first: exported while the checkpoint's background write
                 # runs, it took 0.4-0.9 s instead of 0.1 s (2-core CPU, 91 MB state)
                 export_policy(trainer, ts, run_dir / "policy")
                 ckpt.save(it + 1, ts, {"robot": cfg.robot, "iteration": it + 1,
                                        "env_steps": metrics["perf/env_steps"]})
-                if last or out_of_time:
+                if last or timed_out:
                     ckpt.wait_until_finished()  # the final checkpoint is on disk
-            if out_of_time or (stop and last):
+            if timed_out:
                 bar.write(f"time limit of {args.time_limit_s:.0f} s reached after iteration "
                           f"{it + 1}; checkpoint and policy saved (continue with --resume)")
                 break
-            if not last and ahead is None:  # after a save: start the next iteration now
+            if save and not last:  # nothing in flight after a save: start the next now
                 t_prev = time.perf_counter()  # its time leaves the save out, as before
                 ahead = trainer.iteration(ts)
     print(f"run folder: {run_dir}", flush=True)

@@ -124,7 +124,7 @@ from flax import struct
 
 from viploco.enum_fields import coerce_enum
 from viploco.planning.constraints import ConstraintLimits, constraint_violation
-from viploco.precision import MatmulPrecision, dot_algorithm  # noqa: F401  (re-exported)
+from viploco.precision import MatmulPrecision
 from viploco.precision import matmul_scope as precision_scope
 
 Params = Any
