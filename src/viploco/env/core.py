@@ -89,7 +89,8 @@ class LocomotionEnv:
             self.spec, physics, 0 if per_foot else self.terrain.physics_slots, per_foot)
         self.sys = mjx.put_model(self.mj_model, impl="jax")
         self.physics_step = make_step(self.mj_model, physics.reuse_mass_factor,
-                                      physics.solver_fixed_trips)
+                                      physics.solver_fixed_trips,
+                                      physics.solver_unrolled_hessian)
         """(sys, data) -> data: one physics step (``mjx.step`` or its exact equivalent)."""
         self._data0 = mjx.make_data(self.sys)
         s, ix = self.spec, self.index

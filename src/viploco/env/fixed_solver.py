@@ -33,15 +33,38 @@ from mujoco.mjx._src import forward as _fwd
 from mujoco.mjx._src import math as _math
 from mujoco.mjx._src import sensor as _sensor
 from mujoco.mjx._src import solver as _solver
-from mujoco.mjx._src.types import DisableBit, SolverType
+from mujoco.mjx._src import support as _support
+from mujoco.mjx._src.types import ConeType, DisableBit, SolverType
+
+from viploco.env.spd_solve import spd_solve
 
 
-def _trip(m: mjx.Model, d: mjx.Data, ctx: _solver.Context) -> _solver.Context:
+def unrolls_hessian_solve(m: mjx.Model) -> bool:
+    """Whether :func:`solve` with ``unrolled_hessian`` uses :mod:`viploco.env.spd_solve` for
+    this model: Newton's method with pyramidal friction cones (otherwise MJX's solve)."""
+    return m.opt.solver == SolverType.NEWTON and m.opt.cone == ConeType.PYRAMIDAL
+
+
+def _update_gradient(m: mjx.Model, d: mjx.Data, ctx: _solver.Context,
+                     unrolled_hessian: bool) -> _solver.Context:
+    """MJX's ``_update_gradient``, or (``unrolled_hessian``, where
+    :func:`unrolls_hessian_solve`) the same Newton step with the Hessian system solved by
+    :func:`viploco.env.spd_solve.spd_solve` instead of ``cho_factor`` / ``cho_solve``."""
+    if not (unrolled_hessian and unrolls_hessian_solve(m)):
+        return _solver._update_gradient(m, d, ctx)
+    grad = ctx.Ma - d.qfrc_smooth - ctx.qfrc_constraint
+    h = (d._impl.efc_J.T * d._impl.efc_D * ctx.active) @ d._impl.efc_J
+    h = _support.full_m(m, d) + h
+    return ctx.replace(grad=grad, Mgrad=spd_solve(h, grad))
+
+
+def _trip(m: mjx.Model, d: mjx.Data, ctx: _solver.Context,
+          unrolled_hessian: bool = False) -> _solver.Context:
     """One solver iteration: line search, constraint and gradient update, new direction."""
     ctx = _solver._linesearch(m, d, ctx)
     prev_grad, prev_mgrad = ctx.grad, ctx.Mgrad
     ctx = _solver._update_constraint(m, d, ctx)
-    ctx = _solver._update_gradient(m, d, ctx)
+    ctx = _update_gradient(m, d, ctx, unrolled_hessian)
     if m.opt.solver == SolverType.NEWTON:
         search = -ctx.Mgrad
     else:  # conjugate gradient with the Polak-Ribiere coefficient, clamped at 0
@@ -61,30 +84,36 @@ def _go_on(m: mjx.Model, d: mjx.Data, ctx: _solver.Context) -> jax.Array:
     return ~done
 
 
-def solve(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+def solve(m: mjx.Model, d: mjx.Data, unrolled_hessian: bool = False) -> mjx.Data:
     """``solver.solve`` with a fixed-length loop (module docstring): the constraint forces
-    and accelerations of ``d`` after at most ``opt.iterations`` solver iterations."""
+    and accelerations of ``d`` after at most ``opt.iterations`` solver iterations.
+    ``unrolled_hessian``: Newton's systems solved by :func:`viploco.env.spd_solve.spd_solve`
+    (equal to MJX's up to float rounding)."""
     qacc = d.qacc_smooth
     if not m.opt.disableflags & DisableBit.WARMSTART:
         warm = _solver.Context.create(m, d.replace(qacc=d.qacc_warmstart), grad=False)
         smooth = _solver.Context.create(m, d.replace(qacc=d.qacc_smooth), grad=False)
         qacc = jnp.where(warm.cost < smooth.cost, d.qacc_warmstart, d.qacc_smooth)
     d = d.replace(qacc=qacc)
-    ctx = _solver.Context.create(m, d)
+    ctx = _solver.Context.create(m, d, grad=False)
+    ctx = _update_gradient(m, d, ctx, unrolled_hessian)
+    ctx = ctx.replace(search=-ctx.Mgrad)  # as Context.create: the preconditioned gradient
     if m.opt.iterations == 1:  # as MJX: one iteration, without the exit test
-        ctx = _trip(m, d, ctx)
+        ctx = _trip(m, d, ctx, unrolled_hessian)
     else:
         def trip(c: _solver.Context, _: None) -> tuple[_solver.Context, None]:
             go = _go_on(m, d, c)
-            return jax.tree.map(lambda new, old: jnp.where(go, new, old), _trip(m, d, c), c), None
+            new = _trip(m, d, c, unrolled_hessian)
+            return jax.tree.map(lambda a, b: jnp.where(go, a, b), new, c), None
 
         ctx, _ = jax.lax.scan(trip, ctx, None, length=m.opt.iterations)
     return d.tree_replace({"qfrc_constraint": ctx.qfrc_constraint, "qacc": ctx.qacc,
                            "_impl.efc_force": ctx.efc_force})
 
 
-def forward(m: mjx.Model, d: mjx.Data) -> mjx.Data:
-    """``mjx.forward`` (JAX implementation) with :func:`solve` as its constraint solver."""
+def forward(m: mjx.Model, d: mjx.Data, unrolled_hessian: bool = False) -> mjx.Data:
+    """``mjx.forward`` (JAX implementation) with :func:`solve` as its constraint solver
+    (``unrolled_hessian`` passed on)."""
     d = _fwd.fwd_position(m, d)
     d = _sensor.sensor_pos(m, d)
     d = _fwd.fwd_velocity(m, d)
@@ -93,5 +122,5 @@ def forward(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     d = _fwd.fwd_acceleration(m, d)
     if d._impl.efc_J.size == 0:  # no constraints: nothing to solve
         return d.replace(qacc=d.qacc_smooth)
-    d = jax.named_scope("solve_fixed_trips")(solve)(m, d)
+    d = jax.named_scope("solve_fixed_trips")(solve)(m, d, unrolled_hessian)
     return _sensor.sensor_acc(m, d)

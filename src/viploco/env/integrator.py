@@ -70,17 +70,22 @@ def _step_with_forward(forward: StepFn, sys: mjx.Model, d: mjx.Data) -> mjx.Data
     return _mjx_forward.implicit(sys, d)
 
 
-def make_step(m: mujoco.MjModel, reuse_mass_factor: bool, solver_fixed_trips: bool = False
-              ) -> StepFn:
+def make_step(m: mujoco.MjModel, reuse_mass_factor: bool, solver_fixed_trips: bool = False,
+              unrolled_hessian: bool = False) -> StepFn:
     """The physics step for the MJX model put from ``m``: ``mjx.step``, or the same step
     - with ``reuse_mass_factor`` and a model where it is exact (:func:`reuses_mass_factor`),
       without the integrator's second factorisation of M;
     - with ``solver_fixed_trips`` (Euler and implicitfast models), with the constraint solver's
-      loop run for a fixed number of trips (viploco.env.fixed_solver).
-    Every form returns the same ``mjx.Data``."""
+      loop run for a fixed number of trips (viploco.env.fixed_solver), and with
+      ``unrolled_hessian`` also its Newton systems solved by viploco.env.spd_solve.
+    Every form returns the same ``mjx.Data`` (with ``unrolled_hessian``, up to rounding)."""
+    if unrolled_hessian and not solver_fixed_trips:
+        raise ValueError("make_step: unrolled_hessian needs solver_fixed_trips (it replaces "
+                         "a step of viploco.env.fixed_solver's loop)")
     fixed = solver_fixed_trips and m.opt.integrator in (mujoco.mjtIntegrator.mjINT_EULER,
                                                         mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
-    forward = fixed_solver.forward if fixed else mjx.forward
+    forward = (functools.partial(fixed_solver.forward, unrolled_hessian=unrolled_hessian)
+               if fixed else mjx.forward)
     if reuse_mass_factor and reuses_mass_factor(m):
         return functools.partial(_step_reusing_mass_factor, forward)
     if fixed:

@@ -1,0 +1,133 @@
+"""The unrolled SPD solve equals MJX's Cholesky solve up to rounding, batched as the env runs."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from viploco.env import spd_solve as sp
+from viploco.env.factory import build_env
+from viploco.env.integrator import make_step
+from viploco.robots.model import PhysicsConfig
+
+N = 18  # Go1's nv
+
+
+def _systems(batch: int, n: int = N):
+    """Random SPD H (with a small asymmetric part, which the solve averages away, as MJX's
+    symmetrisation does) and right-hand sides, and the reference x from cho_factor/cho_solve."""
+    a = jax.random.normal(jax.random.PRNGKey(0), (batch, n, n))
+    h = a @ jnp.swapaxes(a, 1, 2) + n * jnp.eye(n)
+    h = h + 0.01 * jax.random.normal(jax.random.PRNGKey(1), (batch, n, n))
+    g = jax.random.normal(jax.random.PRNGKey(2), (batch, n))
+    sym = 0.5 * (h + jnp.swapaxes(h, 1, 2))
+    ref = jax.vmap(lambda s, b: jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(s), b))
+    return h, g, ref(sym, g)
+
+
+def _rel(x, ref) -> float:
+    return float(jnp.abs(x - ref).max() / jnp.abs(ref).max())
+
+
+@pytest.mark.parametrize("use_pallas", [False, True])
+def test_solve_batch_matches_cholesky(use_pallas):
+    """B = 130: one full Pallas block and a padded one (interpreted on the CPU)."""
+    h, g, ref = _systems(130)
+    x = jax.jit(lambda h, g: sp.solve_batch(h, g, use_pallas))(h, g)
+    assert x.shape == (130, N)
+    assert _rel(x, ref) < 1e-5
+
+
+def test_vmapped_solve_takes_the_whole_batch():
+    """vmap (the env's), nested vmap and an unbatched H all give the reference; the batch
+    reaches ``solve_batch`` whole."""
+    h, g, ref = _systems(12, n=5)
+    assert _rel(jax.jit(jax.vmap(sp.spd_solve))(h, g), ref) < 1e-5
+    nested = jax.jit(jax.vmap(jax.vmap(sp.spd_solve)))(h.reshape(3, 4, 5, 5), g.reshape(3, 4, 5))
+    assert _rel(nested.reshape(12, 5), ref) < 1e-5
+    one_h = jax.vmap(sp.spd_solve, in_axes=(None, 0))(h[0], g)
+    _, _, ref0 = _systems(12, n=5)
+    sym0 = 0.5 * (h[0] + h[0].T)
+    ref0 = jax.vmap(lambda b: jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(sym0), b))(g)
+    assert _rel(one_h, ref0) < 1e-5
+    assert _rel(sp.spd_solve(h[0], g[0]), ref[0]) < 1e-5
+    seen = []
+    real = sp.solve_batch
+    try:
+        sp.solve_batch = lambda h, g, use_pallas=None: seen.append(h.shape) or real(h, g)
+        jax.vmap(sp.spd_solve)(h, g)
+    finally:
+        sp.solve_batch = real
+    assert (12, 5, 5) in seen   # the rule's call (the (1, 5, 5) one is custom_vmap's trace)
+
+
+def test_shape_mismatch_is_named():
+    with pytest.raises(ValueError, match="expected"):
+        sp.solve_batch(jnp.zeros((3, 4, 4)), jnp.zeros((3, 5)))
+
+
+def test_option_needs_the_fixed_loop():
+    with pytest.raises(ValueError, match="solver_fixed_trips"):
+        PhysicsConfig(solver_unrolled_hessian=True, solver_fixed_trips=False)
+    m = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
+    with pytest.raises(ValueError, match="solver_fixed_trips"):
+        make_step(m, reuse_mass_factor=True, solver_fixed_trips=False, unrolled_hessian=True)
+
+
+def _cholesky_calls(hlo: str) -> int:
+    return sum("potrf" in ln and "custom-call" in ln for ln in hlo.splitlines())
+
+
+def test_go1_physics_with_unrolled_hessian_matches_mjx_to_rounding():
+    """3 Go1s on mixed terrain, 40 vmapped physics steps under a PD law towards random
+    targets (as tests/env/test_fixed_solver.py): the same states to ~1e-4 with the Newton
+    systems solved by spd_solve, and MJX's Cholesky calls left only in the mass matrix's
+    factorisation."""
+    envs = {u: build_env("go1", "mixed", physics=PhysicsConfig(solver_unrolled_hessian=u))
+            for u in (False, True)}
+    c = envs[False].c
+    d0 = jax.vmap(envs[False].reset)(jax.random.split(jax.random.PRNGKey(5), 3)).data
+    noise = 0.3 * jax.random.normal(jax.random.PRNGKey(6), (40, 3, envs[False].action_size))
+    out = {}
+    for u, env in envs.items():
+        def one(d, a, env=env):
+            q, qd = d.qpos[c.qpos_joint], d.qvel[c.qvel_joint]
+            tau = jnp.clip(c.kp * (c.q0 + a - q) - c.kd * qd, -c.torque_limit, c.torque_limit)
+            return env.physics_step(env.sys, d.replace(ctrl=tau))
+
+        def run(d, one=one):
+            return jax.lax.scan(lambda d, a: (jax.vmap(one)(d, a), None), d, noise)[0]
+
+        compiled = jax.jit(run).lower(d0).compile()
+        out[u] = (compiled(d0), _cholesky_calls(compiled.as_text()))
+    (a, calls_mjx), (b, calls_unrolled) = out[False], out[True]
+    assert float(jnp.abs(a._impl.efc_force).max()) > 1.0        # in contact
+    assert np.isfinite(np.asarray(b.qpos)).all()
+    np.testing.assert_allclose(np.asarray(b.qpos), np.asarray(a.qpos), atol=1e-4)
+    # joint velocities of up to ~10 rad/s after contact events, which amplify the rounding
+    np.testing.assert_allclose(np.asarray(b.qvel), np.asarray(a.qvel), atol=1e-2)
+    assert calls_unrolled < calls_mjx
+
+
+def test_box_on_plane_with_unrolled_hessian_matches_mjx_step():
+    """A tilted box dropped on a plane, 60 implicitfast steps, unbatched: spd_solve's
+    unbatched form in the solver gives mjx.step's states to rounding."""
+    m = mujoco.MjModel.from_xml_string("""
+<mujoco><option integrator="implicitfast" iterations="3"/><worldbody>
+  <geom type="plane" size="1 1 0.1"/>
+  <body pos="0 0 0.08" euler="20 10 0"><freejoint/><geom type="box" size="0.05 0.04 0.03"/>
+  </body>
+</worldbody></mujoco>""")
+    step = make_step(m, reuse_mass_factor=True, solver_fixed_trips=True, unrolled_hessian=True)
+    sys = mjx.put_model(m, impl="jax")
+    d0 = mjx.make_data(sys)
+
+    def run(f):
+        return jax.jit(lambda d: jax.lax.scan(lambda d, _: (f(sys, d), None), d, None,
+                                              length=60)[0])(d0)
+
+    a, b = run(mjx.step), run(step)
+    assert float(jnp.abs(a._impl.efc_force).max()) > 0.0
+    np.testing.assert_allclose(np.asarray(b.qpos), np.asarray(a.qpos), atol=1e-5)
