@@ -1,4 +1,7 @@
 #!/usr/bin/env bash
+# Ran in session 41 (call 5, H100, 06:05-06:07 UTC, CALL_S=105): neither step finished in its
+# time (no row; experiments/results/gpu_2026-12-25_s41/README.md). The kernel then lowered to
+# Pallas's default Mosaic GPU backend; it asks for Triton since. Prepared again as s42a.
 # GPU call B of session 41, on the ~250 s of device time left after calls 1-4: does the
 # unrolled SPD solve (viploco.env.spd_solve, PhysicsConfig.solver_unrolled_hessian, off by
 # default) compile as a Pallas kernel on the card, how fast is it, and what does it do to

@@ -11,9 +11,11 @@ H and (B, n) g, as the solver calls them:
 - ``spd_solve``: viploco.env.spd_solve.spd_solve (one Pallas kernel on a CUDA GPU);
 - ``spd_solve_xla``: the same arithmetic as XLA ops (``solve_batch(..., use_pallas=False)``).
 
-Each row: microseconds per call (median of ``--repeats`` timed calls, each a scan of
+Each row (printed as it is measured): microseconds per call (median of ``--repeats`` timed calls, each a scan of
 ``--calls`` solves so that launch overhead is amortised as in the env's loop), and the
-largest error against ``cholesky`` relative to its largest entry.
+largest error against ``cholesky`` relative to its largest entry, and the seconds the timed
+program took to compile (in session 41's only GPU try, with Pallas's default Mosaic GPU
+backend, the script did not finish in 50 s; the kernel now asks for Triton).
 
 Run: ``python experiments/bench/spd_solve_bench.py [--batch 4096] [--n 18] --out DIR``;
 writes DIR/spd_solve.json and prints the table.
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 
@@ -67,14 +70,19 @@ def main(argv: list[str] | None = None) -> None:
                     return jax.lax.scan(body, g, None, length=args.calls)[0]
                 one = jax.jit(f)
                 err = float(jnp.abs(one(h, g) - ref).max() / jnp.abs(ref).max())
+                t0 = time.perf_counter()
                 compiled = jax.jit(chain).lower(h, g).compile()
+                compile_s = time.perf_counter() - t0
                 _, med = time_call(lambda c=compiled: c(h, g), args.repeats)
-                row.update(us_per_call=1e6 * med / args.calls, rel_error=err, error=None)
+                row.update(us_per_call=1e6 * med / args.calls, rel_error=err,
+                           compile_s=compile_s, error=None)
             except Exception as e:  # noqa: BLE001 - the row says why (e.g. no Triton)
                 row.update(us_per_call=float("nan"), rel_error=float("nan"),
-                           error=f"{type(e).__name__}: {str(e)[:300]}")
+                           compile_s=float("nan"), error=f"{type(e).__name__}: {str(e)[:300]}")
             rows.append(row)
-    print_table(rows, ["device", "form", "batch", "n", "us_per_call", "rel_error", "error"])
+            print(row, flush=True)  # as it comes: a call cut short keeps the rows so far
+    print_table(rows, ["device", "form", "batch", "n", "us_per_call", "rel_error", "compile_s",
+                       "error"])
     write_json(rows, Path(args.out) / "spd_solve.json" if args.out else None,
                {**run_metadata(), "argv": sys.argv})
 

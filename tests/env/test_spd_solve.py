@@ -131,3 +131,16 @@ def test_box_on_plane_with_unrolled_hessian_matches_mjx_step():
     a, b = run(mjx.step), run(step)
     assert float(jnp.abs(a._impl.efc_force).max()) > 0.0
     np.testing.assert_allclose(np.asarray(b.qpos), np.asarray(a.qpos), atol=1e-5)
+
+
+def test_lowers_to_one_triton_kernel_for_cuda():
+    """Lowered for a CUDA GPU (possible without one): the batch's solve is one Triton
+    custom call, not Pallas's default Mosaic GPU backend (session 41: its program did not
+    compile in 50 s on an H100) and not cuSOLVER."""
+    h = jnp.broadcast_to(jnp.eye(N), (256, N, N))
+    g = jnp.ones((256, N))
+    text = jax.jit(jax.vmap(sp.spd_solve)).trace(h, g).lower(
+        lowering_platforms=("cuda",)).as_text()
+    calls = [ln for ln in text.splitlines() if "stablehlo.custom_call" in ln]
+    assert len(calls) == 1 and "xla.gpu.triton" in calls[0]
+    assert "grid_x = 2 " in calls[0]                      # 256 envs / BLOCK

@@ -73,6 +73,7 @@ def _solve_pallas(h: jax.Array, g: jax.Array, interpret: bool = False) -> jax.Ar
     """(n, n, B), (n, B) -> (n, B) with one Pallas program per ``BLOCK`` envs (B a multiple
     of ``BLOCK``)."""
     from jax.experimental import pallas as pl
+    from jax.experimental.pallas import triton as pl_triton
 
     n, _, b = h.shape
     return pl.pallas_call(
@@ -82,6 +83,8 @@ def _solve_pallas(h: jax.Array, g: jax.Array, interpret: bool = False) -> jax.Ar
         in_specs=[pl.BlockSpec((n, n, BLOCK), lambda i: (0, 0, i)),
                   pl.BlockSpec((n, BLOCK), lambda i: (0, i))],
         out_specs=pl.BlockSpec((n, BLOCK), lambda i: (0, i)),
+        # Triton, not the default Mosaic GPU backend: the kernel is scalar code per thread
+        compiler_params=pl_triton.CompilerParams(num_warps=BLOCK // 32, num_stages=1),
         interpret=interpret,
     )(h, g)
 
