@@ -13,8 +13,10 @@ with it agreed in all 30 cells, two without it in none; the evaluation took +19 
 the planner's control step the same (11.4 against 11.5 ms), the training iteration +70 %
 (0.764 against 0.450 s). It does not make training repeat on a GPU: in session 40 two
 training runs with it matched until the internal model's first update and differed from
-there on (experiments/results/gpu_2026-12-25_s40/; the op is not found yet,
-experiments/bench/update_repeat.py looks for it). JAX reads ``XLA_FLAGS`` only when its
+there on (experiments/results/gpu_2026-12-25_s40/). The op that varies is the weight
+gradient of the depth encoder's first convolution: the only one of 104 gradient leaves that
+differs between repeats of one update, with the flag or without it (session 41,
+experiments/bench/update_repeat.py, experiments/results/gpu_2026-12-25_s41/). JAX reads ``XLA_FLAGS`` only when its
 backends start, i.e. at the first computation of the process.
 """
 

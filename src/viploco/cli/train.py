@@ -57,7 +57,8 @@ class TrainArgs:
     to make the same command and seed give the same metrics run to run. On an H100 that
     holds only until the internal model's first update: two runs matched in every metric of
     iterations 0-11 and differed from iteration 12, the first with model updates, on
-    (session 40). Costly: the default iteration takes 0.764 s instead of 0.450 s (+70 %).
+    (session 40); the depth encoder's first convolution's weight gradient varies (session
+    41). Costly: the default iteration takes 0.764 s instead of 0.450 s (+70 %).
     The CPU is deterministic either way. See viploco.cli.runtime."""
 
 
