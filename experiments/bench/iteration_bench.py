@@ -12,8 +12,8 @@ in_chain``: the update chain's parameter gradients inside the backward chain, as
 session 39; session 39 timed the new default as the variant ``batched``) and
 ``while_solver`` (``--env.physics.no-solver-fixed-trips``: MJX's data-dependent solver loop,
 as before session 40) and ``ppo_bf16`` (``--ppo.matmul-precision bf16``: PPO's update with
-bf16 matrix products, an option since session 40) and ``unrolled_hessian``
-(``--env.physics.solver-unrolled-hessian``: the Newton solver's systems by
+bf16 matrix products, an option since session 40) and ``unrolled_cholesky``
+(``--env.physics.unrolled-cholesky``: the physics step's Cholesky solves by
 viploco.env.spd_solve, an option since session 41).
 
 Rows: ``s_per_iteration`` (median of ``--iterations`` timed iterations, after the model
@@ -82,7 +82,7 @@ VARIANTS = {"default": [], "updates5": ["--train.model-updates", "5"],
             "in_chain": ["--model.chain-param-grads", "in_chain"],
             "while_solver": ["--env.physics.no-solver-fixed-trips"],
             "ppo_bf16": ["--ppo.matmul-precision", "bf16"],
-            "unrolled_hessian": ["--env.physics.solver-unrolled-hessian"]}
+            "unrolled_cholesky": ["--env.physics.unrolled-cholesky"]}
 
 
 def stream_overlap(kernels: list[dict[str, Any]], threads: dict[tuple[int, int], str],

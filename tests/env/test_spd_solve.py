@@ -70,22 +70,22 @@ def test_shape_mismatch_is_named():
 
 def test_option_needs_the_fixed_loop():
     with pytest.raises(ValueError, match="solver_fixed_trips"):
-        PhysicsConfig(solver_unrolled_hessian=True, solver_fixed_trips=False)
+        PhysicsConfig(unrolled_cholesky=True, solver_fixed_trips=False)
     m = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
     with pytest.raises(ValueError, match="solver_fixed_trips"):
-        make_step(m, reuse_mass_factor=True, solver_fixed_trips=False, unrolled_hessian=True)
+        make_step(m, reuse_mass_factor=True, solver_fixed_trips=False, unrolled_cholesky=True)
 
 
 def _cholesky_calls(hlo: str) -> int:
     return sum("potrf" in ln and "custom-call" in ln for ln in hlo.splitlines())
 
 
-def test_go1_physics_with_unrolled_hessian_matches_mjx_to_rounding():
+def test_go1_physics_with_unrolled_cholesky_matches_mjx_to_rounding():
     """3 Go1s on mixed terrain, 40 vmapped physics steps under a PD law towards random
-    targets (as tests/env/test_fixed_solver.py): the same states to ~1e-4 with the Newton
-    systems solved by spd_solve, and MJX's Cholesky calls left only in the mass matrix's
-    factorisation."""
-    envs = {u: build_env("go1", "mixed", physics=PhysicsConfig(solver_unrolled_hessian=u))
+    targets (as tests/env/test_fixed_solver.py): the same states to ~1e-4 with every
+    Cholesky solve of the step by spd_solve, and no Cholesky call of XLA's left in the
+    compiled step."""
+    envs = {u: build_env("go1", "mixed", physics=PhysicsConfig(unrolled_cholesky=u))
             for u in (False, True)}
     c = envs[False].c
     d0 = jax.vmap(envs[False].reset)(jax.random.split(jax.random.PRNGKey(5), 3)).data
@@ -108,19 +108,20 @@ def test_go1_physics_with_unrolled_hessian_matches_mjx_to_rounding():
     np.testing.assert_allclose(np.asarray(b.qpos), np.asarray(a.qpos), atol=1e-4)
     # joint velocities of up to ~10 rad/s after contact events, which amplify the rounding
     np.testing.assert_allclose(np.asarray(b.qvel), np.asarray(a.qvel), atol=1e-2)
-    assert calls_unrolled < calls_mjx
+    assert calls_mjx >= 3 and calls_unrolled == 0   # M's, Newton's at creation and per trip
 
 
-def test_box_on_plane_with_unrolled_hessian_matches_mjx_step():
+def test_box_on_plane_with_unrolled_cholesky_matches_mjx_step():
     """A tilted box dropped on a plane, 60 implicitfast steps, unbatched: spd_solve's
-    unbatched form in the solver gives mjx.step's states to rounding."""
+    unbatched form (mass matrix, solver and integrator) gives mjx.step's states to
+    rounding."""
     m = mujoco.MjModel.from_xml_string("""
 <mujoco><option integrator="implicitfast" iterations="3"/><worldbody>
   <geom type="plane" size="1 1 0.1"/>
   <body pos="0 0 0.08" euler="20 10 0"><freejoint/><geom type="box" size="0.05 0.04 0.03"/>
   </body>
 </worldbody></mujoco>""")
-    step = make_step(m, reuse_mass_factor=True, solver_fixed_trips=True, unrolled_hessian=True)
+    step = make_step(m, reuse_mass_factor=True, solver_fixed_trips=True, unrolled_cholesky=True)
     sys = mjx.put_model(m, impl="jax")
     d0 = mjx.make_data(sys)
 

@@ -70,7 +70,7 @@ ADDED_KEYS = {"env.randomization.pushes": True, "model.x_stop_gradient": False,
               "model.chain_remat": "dots", "model.chain_unroll": 4,
               "env.physics.reuse_mass_factor": True, "model.chain_param_grads": "batched",
               "env.physics.solver_fixed_trips": True, "ppo.matmul_precision": "default",
-              "env.physics.solver_unrolled_hessian": False}
+              "env.physics.unrolled_cholesky": False}
 """Config keys added after runs were saved without them, with the value that behaves as the
 code did before (a run saved without the key resumes when it has that value). Add a key
 here only when that value reproduces the old behaviour exactly (``model.chain_remat``: every
@@ -80,7 +80,7 @@ to float rounding; runs before it had IN_CHAIN; and
 ``env.physics.reuse_mass_factor``: the same physics bit for bit, plain ``mjx.step`` before;
 ``env.physics.solver_fixed_trips``: the same physics bit for bit on the CPU, MJX's solver loop
 before; ``ppo.matmul_precision``: the backend default, as before the option;
-``env.physics.solver_unrolled_hessian``: off, MJX's Cholesky, as before the option)."""
+``env.physics.unrolled_cholesky``: off, MJX's Cholesky solves, as before the option)."""
 
 
 def _saved_defaults(run_dir: Path) -> tuple[ExperimentConfig, str] | None:

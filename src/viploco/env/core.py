@@ -90,7 +90,7 @@ class LocomotionEnv:
         self.sys = mjx.put_model(self.mj_model, impl="jax")
         self.physics_step = make_step(self.mj_model, physics.reuse_mass_factor,
                                       physics.solver_fixed_trips,
-                                      physics.solver_unrolled_hessian)
+                                      physics.unrolled_cholesky)
         """(sys, data) -> data: one physics step (``mjx.step`` or its exact equivalent)."""
         self._data0 = mjx.make_data(self.sys)
         s, ix = self.spec, self.index

@@ -29,9 +29,12 @@ import jax
 import jax.numpy as jnp
 import mujoco
 from mujoco import mjx
+from mujoco.mjx._src import collision_driver as _collision
+from mujoco.mjx._src import constraint as _constraint
 from mujoco.mjx._src import forward as _fwd
 from mujoco.mjx._src import math as _math
 from mujoco.mjx._src import sensor as _sensor
+from mujoco.mjx._src import smooth as _smooth
 from mujoco.mjx._src import solver as _solver
 from mujoco.mjx._src import support as _support
 from mujoco.mjx._src.types import ConeType, DisableBit, SolverType
@@ -111,16 +114,54 @@ def solve(m: mjx.Model, d: mjx.Data, unrolled_hessian: bool = False) -> mjx.Data
                            "_impl.efc_force": ctx.efc_force})
 
 
-def forward(m: mjx.Model, d: mjx.Data, unrolled_hessian: bool = False) -> mjx.Data:
-    """``mjx.forward`` (JAX implementation) with :func:`solve` as its constraint solver
-    (``unrolled_hessian`` passed on)."""
-    d = _fwd.fwd_position(m, d)
+def solves_mass_unrolled(m: mjx.Model) -> bool:
+    """Whether :func:`forward` with ``unrolled_cholesky`` solves with the mass matrix by
+    :func:`viploco.env.spd_solve.spd_solve` for this model: a dense M (otherwise MJX's
+    sparse factorisation and solves)."""
+    return not _support.is_sparse(m)
+
+
+def solve_mass(m: mjx.Model, d: mjx.Data, x: jax.Array) -> jax.Array:
+    """M^-1 x by :func:`viploco.env.spd_solve.spd_solve` on the dense M (no stored factor:
+    each call factors M again, in the same kernel)."""
+    return spd_solve(_support.full_m(m, d), x)
+
+
+def _fwd_position_unfactored(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """MJX's ``fwd_position`` (mujoco 3.17) without ``factor_m``: ``qLD`` is left as it was,
+    as nothing of :func:`forward`'s step with ``unrolled_cholesky`` reads it."""
+    d = _smooth.kinematics(m, d)
+    d = _smooth.com_pos(m, d)
+    d = _smooth.camlight(m, d)
+    d = _smooth.tendon(m, d)
+    d = _smooth.crb(m, d)
+    d = _smooth.tendon_armature(m, d)
+    d = _collision.collision(m, d)
+    d = _constraint.make_constraint(m, d)
+    return _smooth.transmission(m, d)
+
+
+def _fwd_acceleration_unfactored(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """MJX's ``fwd_acceleration`` with ``qacc_smooth`` from :func:`solve_mass`."""
+    qfrc_applied = d.qfrc_applied + _support.xfrc_accumulate(m, d)
+    qfrc_smooth = d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + qfrc_applied
+    return d.replace(qfrc_smooth=qfrc_smooth, qacc_smooth=solve_mass(m, d, qfrc_smooth))
+
+
+def forward(m: mjx.Model, d: mjx.Data, unrolled_cholesky: bool = False) -> mjx.Data:
+    """``mjx.forward`` (JAX implementation) with :func:`solve` as its constraint solver.
+    ``unrolled_cholesky``: every n x n Cholesky solve of the pass by
+    :func:`viploco.env.spd_solve.spd_solve` (the mass matrix's, where
+    :func:`solves_mass_unrolled`, and Newton's, where :func:`unrolls_hessian_solve`): the
+    same values up to float rounding; then ``qLD`` is not updated."""
+    unfactored = unrolled_cholesky and solves_mass_unrolled(m)
+    d = (_fwd_position_unfactored if unfactored else _fwd.fwd_position)(m, d)
     d = _sensor.sensor_pos(m, d)
     d = _fwd.fwd_velocity(m, d)
     d = _sensor.sensor_vel(m, d)
     d = _fwd.fwd_actuation(m, d)
-    d = _fwd.fwd_acceleration(m, d)
+    d = (_fwd_acceleration_unfactored if unfactored else _fwd.fwd_acceleration)(m, d)
     if d._impl.efc_J.size == 0:  # no constraints: nothing to solve
         return d.replace(qacc=d.qacc_smooth)
-    d = jax.named_scope("solve_fixed_trips")(solve)(m, d, unrolled_hessian)
+    d = jax.named_scope("solve_fixed_trips")(solve)(m, d, unrolled_cholesky)
     return _sensor.sensor_acc(m, d)

@@ -52,12 +52,14 @@ def reuses_mass_factor(m: mujoco.MjModel) -> bool:
             and not _mjx_support.is_sparse(m) and velocity_derivative_is_zero(m))
 
 
-def _step_reusing_mass_factor(forward: StepFn, sys: mjx.Model, d: mjx.Data) -> mjx.Data:
+def _step_reusing_mass_factor(forward: StepFn, sys: mjx.Model, d: mjx.Data,
+                              solve_mass: Callable = _mjx_smooth.solve_m) -> mjx.Data:
     """``mjx.step`` for an implicitfast model with dF/dqvel = 0: the forward pass, then the
     integrator's acceleration M^-1 (qfrc_smooth + qfrc_constraint) from the forward pass's
-    Cholesky factor of M."""
+    Cholesky factor of M (``solve_mass``: MJX's ``solve_m``, or
+    ``fixed_solver.solve_mass``, which factors M again in the same kernel as it solves)."""
     d = forward(sys, d)
-    qacc = _mjx_smooth.solve_m(sys, d, d.qfrc_smooth + d.qfrc_constraint)
+    qacc = solve_mass(sys, d, d.qfrc_smooth + d.qfrc_constraint)
     return _mjx_forward._advance(sys, d, d.act_dot, qacc)
 
 
@@ -71,23 +73,27 @@ def _step_with_forward(forward: StepFn, sys: mjx.Model, d: mjx.Data) -> mjx.Data
 
 
 def make_step(m: mujoco.MjModel, reuse_mass_factor: bool, solver_fixed_trips: bool = False,
-              unrolled_hessian: bool = False) -> StepFn:
+              unrolled_cholesky: bool = False) -> StepFn:
     """The physics step for the MJX model put from ``m``: ``mjx.step``, or the same step
     - with ``reuse_mass_factor`` and a model where it is exact (:func:`reuses_mass_factor`),
       without the integrator's second factorisation of M;
     - with ``solver_fixed_trips`` (Euler and implicitfast models), with the constraint solver's
       loop run for a fixed number of trips (viploco.env.fixed_solver), and with
-      ``unrolled_hessian`` also its Newton systems solved by viploco.env.spd_solve.
-    Every form returns the same ``mjx.Data`` (with ``unrolled_hessian``, up to rounding)."""
-    if unrolled_hessian and not solver_fixed_trips:
-        raise ValueError("make_step: unrolled_hessian needs solver_fixed_trips (it replaces "
-                         "a step of viploco.env.fixed_solver's loop)")
+      ``unrolled_cholesky`` also every Cholesky solve of the step (the mass matrix's and
+      Newton's) by viploco.env.spd_solve.
+    Every form returns the same ``mjx.Data`` (with ``unrolled_cholesky``, up to rounding,
+    and without updating ``qLD``)."""
+    if unrolled_cholesky and not solver_fixed_trips:
+        raise ValueError("make_step: unrolled_cholesky needs solver_fixed_trips (it works "
+                         "inside viploco.env.fixed_solver's forward pass)")
     fixed = solver_fixed_trips and m.opt.integrator in (mujoco.mjtIntegrator.mjINT_EULER,
                                                         mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
-    forward = (functools.partial(fixed_solver.forward, unrolled_hessian=unrolled_hessian)
+    forward = (functools.partial(fixed_solver.forward, unrolled_cholesky=unrolled_cholesky)
                if fixed else mjx.forward)
     if reuse_mass_factor and reuses_mass_factor(m):
-        return functools.partial(_step_reusing_mass_factor, forward)
+        solve_mass = fixed_solver.solve_mass if fixed and unrolled_cholesky else None
+        return functools.partial(_step_reusing_mass_factor, forward,
+                                 solve_mass=solve_mass or _mjx_smooth.solve_m)
     if fixed:
         return functools.partial(_step_with_forward, forward)
     return mjx.step

@@ -65,12 +65,14 @@ class PhysicsConfig:
     ``while_loop``, whose data-dependent exit makes a GPU wait on the host before every trip.
     The same physics bit for bit (on the CPU; batched, as the env runs, or not). False: MJX's
     loop."""
-    solver_unrolled_hessian: bool = False
-    """Solve the Newton solver's Hessian systems (one n x n Cholesky factorisation and solve
-    per env and trip) with viploco.env.spd_solve, one Pallas kernel with a thread per env on
-    a GPU, instead of XLA's batched Cholesky (cuSOLVER). Equal up to float rounding, not bit
-    for bit. Off by default until measured on a card (experiments/bench/NOTES.md, session
-    41); needs ``solver_fixed_trips``; for one device (a sharded jit gathers the systems)."""
+    unrolled_cholesky: bool = False
+    """Do every n x n Cholesky solve of the physics step (the mass matrix's, and the Newton
+    solver's Hessian systems in every trip) with viploco.env.spd_solve, one Pallas (Triton)
+    kernel with a thread per env on a GPU, instead of XLA's batched Cholesky (cuSOLVER) and
+    triangular solves (cuBLAS): 31 ms of an H100 training iteration in session 41. Equal up
+    to float rounding, not bit for bit; ``mjx.Data.qLD`` is then not updated. Off by default
+    until measured on a card (experiments/bench/NOTES.md, session 41); needs
+    ``solver_fixed_trips``; for one device (a sharded jit gathers the systems)."""
     max_contact_points: int = 32
     """Cap on contacts passed to the solver (MJX numeric ``max_contact_points``: the nearest
     ones are kept); -1 = no cap. Flat ground has fewer candidates (no effect); on tiles it
@@ -81,8 +83,8 @@ class PhysicsConfig:
             raise ValueError("PhysicsConfig: timestep must be > 0 and decimation >= 1")
         if self.solver_iterations < 1 or self.ls_iterations < 1:
             raise ValueError("PhysicsConfig: solver_iterations and ls_iterations must be >= 1")
-        if self.solver_unrolled_hessian and not self.solver_fixed_trips:
-            raise ValueError("PhysicsConfig: solver_unrolled_hessian needs solver_fixed_trips "
+        if self.unrolled_cholesky and not self.solver_fixed_trips:
+            raise ValueError("PhysicsConfig: unrolled_cholesky needs solver_fixed_trips "
                              "(drop --env.physics.no-solver-fixed-trips or the other option)")
 
     @property
