@@ -1,5 +1,11 @@
 """The unrolled SPD solve equals MJX's Cholesky solve up to rounding, batched as the env runs."""
 
+import os
+import pathlib
+import subprocess
+import sys
+import textwrap
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -13,6 +19,7 @@ from viploco.env.integrator import make_step
 from viploco.robots.model import PhysicsConfig
 
 N = 18  # Go1's nv
+SRC = pathlib.Path(__file__).resolve().parents[2] / "src"
 
 
 def _systems(batch: int, n: int = N):
@@ -145,3 +152,38 @@ def test_lowers_to_one_triton_kernel_for_cuda():
     calls = [ln for ln in text.splitlines() if "stablehlo.custom_call" in ln]
     assert len(calls) == 1 and "xla.gpu.triton" in calls[0]
     assert "grid_x = 2 " in calls[0]                      # 256 envs / BLOCK
+
+
+SHARDED = textwrap.dedent("""
+    import jax, jax.numpy as jnp
+    from jax.sharding import NamedSharding, PartitionSpec
+    from viploco.env import spd_solve as sp
+    from viploco.training.distributed import ENV_AXIS, make_mesh
+
+    assert jax.device_count() == 2
+    mesh = make_mesh()
+    a = jax.random.normal(jax.random.PRNGKey(0), (300, 6, 6))
+    h = a @ jnp.swapaxes(a, 1, 2) + 6 * jnp.eye(6)
+    g = jax.random.normal(jax.random.PRNGKey(1), (300, 6))
+    ref = jax.vmap(lambda h, g: jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(h), g))(h, g)
+    envs = NamedSharding(mesh, PartitionSpec(ENV_AXIS))
+    f = jax.jit(lambda h, g: 2.0 * jax.vmap(sp.spd_solve)(h, g + 0.0), in_shardings=(envs, envs))
+    x = f(h, g)
+    text = f.lower(h, g).compile().as_text()
+    assert float(jnp.abs(x - 2.0 * ref).max()) < 1e-5
+    assert x.sharding.is_equivalent_to(envs, 2), x.sharding
+    assert not [ln for ln in text.splitlines() if "all-gather" in ln or "all-to-all" in ln
+                or "collective-permute" in ln or "all-reduce" in ln]
+    print("ok")
+""")
+
+
+def test_sharded_envs_solve_on_their_own_device():
+    """Two (forced host) devices, envs sharded as the trainer shards them: the solve is split
+    along the batch by its custom_partitioning rule, so the compiled program moves no data
+    between devices, and the values are right."""
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
+           "PYTHONPATH": str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    r = subprocess.run([sys.executable, "-c", SHARDED], env=env, capture_output=True,
+                       text=True, timeout=300, check=False)
+    assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-3000:]

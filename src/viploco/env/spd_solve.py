@@ -13,9 +13,10 @@ for one system, with every matrix entry a vector over the envs (``(n, n, B)`` la
 envs minor). On a GPU it is one Pallas (Triton) kernel in which each thread owns one env's
 system and keeps its factor in registers; elsewhere the same code runs as XLA ops. Under
 ``vmap`` (as the env runs MJX) a ``custom_vmap`` rule hands the whole batch to that kernel;
-nested ``vmap`` axes are merged into one batch. Not differentiable (the env's physics never
-is), and a ``jit`` with the envs sharded over several devices gathers the systems onto each
-device for the kernel (XLA cannot partition a custom kernel), so this is for one device.
+nested ``vmap`` axes are merged into one batch. Under a ``jit`` whose envs are sharded over
+several devices (viploco.training.distributed), ``custom_partitioning`` tells XLA's
+partitioner that the solve splits along the batch: each device solves its own envs, with no
+gather or exchange. Not differentiable (the env's physics never is).
 
 The result equals ``cho_solve(cho_factor((H + H^T) / 2), g)`` up to float rounding, not bit
 for bit: the sums run in another order (tests/env/test_spd_solve.py).
@@ -122,9 +123,49 @@ def solve_batch(h: jax.Array, g: jax.Array, use_pallas: bool | None = None) -> j
     return jnp.moveaxis(x[:, :b], -1, 0)
 
 
+def _solve_local(h: jax.Array, g: jax.Array) -> jax.Array:
+    """:func:`solve_batch` with its default backend choice (two arguments, as
+    ``custom_partitioning`` wants them)."""
+    return solve_batch(h, g)
+
+
+def _batch_only(sharding, ndim: int):
+    """``sharding`` (a NamedSharding) kept on the leading (batch) axis only."""
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    lead = sharding.spec[0] if len(sharding.spec) else None
+    return NamedSharding(sharding.mesh, PartitionSpec(lead, *([None] * (ndim - 1))))
+
+
+def _infer(mesh, arg_shapes, result_shape):
+    del mesh, result_shape
+    return _batch_only(arg_shapes[1].sharding, 2)
+
+
+def _partition(mesh, arg_shapes, result_shape):
+    del result_shape
+    g_sharding = _batch_only(arg_shapes[1].sharding, 2)
+    h_sharding = _batch_only(arg_shapes[1].sharding, 3)
+    return mesh, _solve_local, g_sharding, (h_sharding, g_sharding)
+
+
+def _make_partitioned():
+    from jax.experimental.custom_partitioning import custom_partitioning
+
+    f = custom_partitioning(_solve_local)
+    f.def_partition(infer_sharding_from_operands=_infer, partition=_partition,
+                    sharding_rule="b i j, b i -> b i")
+    return f
+
+
+_solve_batch_sharded = _make_partitioned()
+"""``solve_batch`` that XLA's partitioner splits along the batch (per device, a local
+``solve_batch`` on that device's envs); on one device, ``solve_batch`` itself."""
+
+
 @jax.custom_batching.custom_vmap
 def _batched(h: jax.Array, g: jax.Array) -> jax.Array:
-    return solve_batch(h, g)
+    return _solve_batch_sharded(h, g)
 
 
 @_batched.def_vmap
