@@ -93,6 +93,11 @@ class EvalArgs:
     """Evaluate with every collision body (legs, trunk) colliding in the solver, whatever the
     policy was trained with (training may detect those contacts geometrically for speed:
     PhysicsConfig.collide_*_bodies); --no-full-contacts keeps the training physics."""
+    unrolled_cholesky: bool = False
+    """Evaluate with every Cholesky solve of the physics step unrolled per env
+    (PhysicsConfig.unrolled_cholesky: one Pallas kernel per batch on a GPU; the same physics
+    up to float rounding) even where the policy was trained without it; a policy trained
+    with it is evaluated with it either way."""
     pushes: bool = True
     """Keep the training's random pushes (base xy velocity set to U(±1) m/s, on average every
     15 s; the rest of the domain randomisation always stays); --no-pushes: none, to see
@@ -202,11 +207,15 @@ def planner_discount(exp_cfg: Any, mppi: MPPIConfig) -> float:
 
 
 def eval_env_config(env_cfg: Any, episode_s: float, *, pushes: bool = True,
-                    full_contacts: bool = True) -> Any:
+                    full_contacts: bool = True, unrolled_cholesky: bool = False) -> Any:
     """The training env config ``env_cfg`` (an EnvConfig) as the evaluation runs it: episodes
-    of ``episode_s`` [s], pushes on or off (the rest of the randomisation kept), and with
-    ``full_contacts`` every body colliding in the solver."""
+    of ``episode_s`` [s], pushes on or off (the rest of the randomisation kept), with
+    ``full_contacts`` every body colliding in the solver, and with ``unrolled_cholesky`` the
+    unrolled Cholesky solves."""
     env_cfg = dataclasses.replace(env_cfg, episode_length_s=episode_s)
+    if unrolled_cholesky:
+        env_cfg = dataclasses.replace(env_cfg, physics=dataclasses.replace(
+            env_cfg.physics, unrolled_cholesky=True))
     if not pushes:
         env_cfg = dataclasses.replace(env_cfg, randomization=dataclasses.replace(
             env_cfg.randomization, pushes=False))
@@ -238,7 +247,8 @@ def run(args: EvalArgs) -> Path:
     ckpt = args.checkpoint if args.checkpoint is not None else default_checkpoint(args.robot)
     bundle, trainer = load_policy(ckpt, robot=args.robot)
     env_cfg = eval_env_config(bundle.cfg.env, episode_s, pushes=args.pushes,
-                              full_contacts=args.full_contacts)
+                              full_contacts=args.full_contacts,
+                              unrolled_cholesky=args.unrolled_cholesky)
     cfg = EvalConfig(terrains=terrains, levels=levels, episodes=episodes, seed=args.seed,
                      env=env_cfg, tiles=bundle.cfg.tiles, batch_cells=args.batch_cells)
     # the paper's protocol in full, or a variation of it (fewer episodes, levels, ...)
