@@ -1,12 +1,14 @@
 """Solve many small symmetric positive definite systems ``H x = g`` at once, one env each.
 
-Why: MJX's Newton solver factors its n x n Hessian (mass matrix plus the active constraints'
-``J^T D J``) with ``jax.scipy.linalg.cho_factor`` and solves with ``cho_solve`` in every
-trip, one system per env. On a GPU those become cuSOLVER's and cuBLAS's batched kernels
-(``potrf``, ``trsm``): at 4,096 Go1 envs (n = 18) an H100 training iteration spent 31 ms in
-them for 400 factorisations and 500 pairs of triangular solves, ~60 us per factorisation of
-~8 MFLOP and 5 MB (session 41's profile, experiments/results/gpu_2026-12-25_s41/). The
-floor of that work is a few microseconds: one pass over the matrices.
+Why: every MJX physics step factors the n x n mass matrix, and its Newton solver the n x n
+Hessian (mass matrix plus the active constraints' ``J^T D J``) in every trip, with
+``jax.scipy.linalg.cho_factor``, and solves with ``cho_solve``, one system per env. On a GPU
+those become cuSOLVER's and cuBLAS's batched kernels (``potrf``, ``trsm``): at 4,096 Go1 envs
+(n = 18) an H100 training iteration spent 31 ms in them for 400 factorisations and 500 pairs
+of triangular solves, ~60 us per factorisation of a 5 MB batch (session 41's profile,
+experiments/results/gpu_2026-12-25_s41/). The floor of that work is a few microseconds: one
+pass over the matrices. viploco.env.fixed_solver uses this module for both
+(``PhysicsConfig.unrolled_cholesky``).
 
 What: :func:`spd_solve` is the Cholesky factorisation and both triangular solves written out
 for one system, with every matrix entry a vector over the envs (``(n, n, B)`` layout, the
