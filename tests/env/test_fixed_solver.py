@@ -4,9 +4,9 @@ import re
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 import pytest
+from box_drop_helpers import drop, tilted_box
 from mujoco import mjx
 
 from viploco.env import fixed_solver
@@ -102,21 +102,9 @@ def test_make_step_keeps_mjx_physics_for_every_integrator(integrator):
     iteration), 60 steps: the fixed loop (Euler, implicitfast without the mass-factor reuse)
     or plain ``mjx.step`` (RK4, whose stages call the forward pass again) gives
     ``mjx.step``'s bits. (A loop stopping every contact after one trip fails here.)"""
-    m = mujoco.MjModel.from_xml_string(f"""
-<mujoco><option integrator="{integrator}" iterations="3"/><worldbody>
-  <geom type="plane" size="1 1 0.1"/>
-  <body pos="0 0 0.08" euler="20 10 0"><freejoint/><geom type="box" size="0.05 0.04 0.03"/>
-  </body>
-</worldbody></mujoco>""")
+    m = tilted_box(integrator)
     step = make_step(m, reuse_mass_factor=False, solver_fixed_trips=True)
     assert (step is mjx.step) == (integrator == "RK4")
-    sys = mjx.put_model(m, impl="jax")
-    d0 = mjx.make_data(sys)
-
-    def run(f):
-        return jax.jit(lambda d: jax.lax.scan(lambda d, _: (f(sys, d), None), d, None,
-                                              length=60)[0])(d0)
-
-    a, b = run(mjx.step), run(step)
+    a, b = drop(m, step)
     assert float(jnp.abs(a._impl.efc_force).max()) > 0.0   # the box is on the plane
     _assert_same(a, b)

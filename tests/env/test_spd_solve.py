@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from mujoco import mjx
+from box_drop_helpers import drop, tilted_box
 
 from viploco.env import spd_solve as sp
 from viploco.env.factory import build_env
@@ -122,21 +122,9 @@ def test_box_on_plane_with_unrolled_cholesky_matches_mjx_step():
     """A tilted box dropped on a plane, 60 implicitfast steps, unbatched: spd_solve's
     unbatched form (mass matrix, solver and integrator) gives mjx.step's states to
     rounding."""
-    m = mujoco.MjModel.from_xml_string("""
-<mujoco><option integrator="implicitfast" iterations="3"/><worldbody>
-  <geom type="plane" size="1 1 0.1"/>
-  <body pos="0 0 0.08" euler="20 10 0"><freejoint/><geom type="box" size="0.05 0.04 0.03"/>
-  </body>
-</worldbody></mujoco>""")
+    m = tilted_box("implicitfast")
     step = make_step(m, reuse_mass_factor=True, solver_fixed_trips=True, unrolled_cholesky=True)
-    sys = mjx.put_model(m, impl="jax")
-    d0 = mjx.make_data(sys)
-
-    def run(f):
-        return jax.jit(lambda d: jax.lax.scan(lambda d, _: (f(sys, d), None), d, None,
-                                              length=60)[0])(d0)
-
-    a, b = run(mjx.step), run(step)
+    a, b = drop(m, step)
     assert float(jnp.abs(a._impl.efc_force).max()) > 0.0
     np.testing.assert_allclose(np.asarray(b.qpos), np.asarray(a.qpos), atol=1e-5)
 
