@@ -16,8 +16,10 @@ training runs with it matched until the internal model's first update and differ
 there on (experiments/results/gpu_2026-12-25_s40/). The op that varies is the weight
 gradient of the depth encoder's first convolution: the only one of 104 gradient leaves that
 differs between repeats of one update, with the flag or without it (session 41,
-experiments/bench/update_repeat.py, experiments/results/gpu_2026-12-25_s41/). JAX reads ``XLA_FLAGS`` only when its
-backends start, i.e. at the first computation of the process.
+experiments/bench/update_repeat.py, experiments/results/gpu_2026-12-25_s41/).
+
+JAX reads ``XLA_FLAGS`` only when its backends start, i.e. at the first computation of the
+process.
 """
 
 from __future__ import annotations

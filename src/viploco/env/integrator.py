@@ -91,9 +91,9 @@ def make_step(m: mujoco.MjModel, reuse_mass_factor: bool, solver_fixed_trips: bo
     forward = (functools.partial(fixed_solver.forward, unrolled_cholesky=unrolled_cholesky)
                if fixed else mjx.forward)
     if reuse_mass_factor and reuses_mass_factor(m):
-        solve_mass = fixed_solver.solve_mass if fixed and unrolled_cholesky else None
-        return functools.partial(_step_reusing_mass_factor, forward,
-                                 solve_mass=solve_mass or _mjx_smooth.solve_m)
+        solve_mass = (fixed_solver.solve_mass if fixed and unrolled_cholesky
+                      else _mjx_smooth.solve_m)
+        return functools.partial(_step_reusing_mass_factor, forward, solve_mass=solve_mass)
     if fixed:
         return functools.partial(_step_with_forward, forward)
     return mjx.step
