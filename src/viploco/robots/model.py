@@ -72,7 +72,9 @@ class PhysicsConfig:
     triangular solves (cuBLAS): 31 ms of an H100 training iteration in session 41. Equal up
     to float rounding, not bit for bit; ``mjx.Data.qLD`` is then not updated. Off by default
     until measured on a card (experiments/bench/NOTES.md, session 41); needs
-    ``solver_fixed_trips``. With envs sharded over devices each device solves its own."""
+    ``solver_fixed_trips``. With envs sharded over devices each device solves its own. For
+    GPUs: on the CPU the same arithmetic as XLA ops is slower than LAPACK (smoke iteration
+    0.126 against 0.073 s) and compiles ~10 s longer per call site."""
     max_contact_points: int = 32
     """Cap on contacts passed to the solver (MJX numeric ``max_contact_points``: the nearest
     ones are kept); -1 = no cap. Flat ground has fewer candidates (no effect); on tiles it
