@@ -6,40 +6,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from box_drop_helpers import drop, tilted_box
 from mujoco import mjx
+from physics_helpers import batch_rollout, drop, tilted_box
 
 from viploco.env import fixed_solver
 from viploco.env.factory import build_env
 from viploco.env.integrator import make_step
 from viploco.robots.model import PhysicsConfig
 
-SUBSTEPS = 40  # 0.2 s: the standing envs are in contact, the dropped one is still falling
 ITERATIONS = 4  # more than the default 2, and an exit tolerance looser than MuJoCo's 1e-8:
 TOLERANCE = 1e-4  # meant to let the exit test, not the trip count, end some envs' solves
-
-
-def _batch_rollout(env, step):
-    """A jitted, vmapped scan of ``step`` over SUBSTEPS physics steps of 3 Go1s on the mixed
-    terrain under a PD law towards random targets, with the exit tolerance TOLERANCE; the
-    third starts 1 m higher, in free fall without contacts."""
-    c = env.c
-    sys = env.sys.replace(opt=env.sys.opt.replace(tolerance=TOLERANCE))
-    states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(5), 3))
-    d0 = states.data
-    d0 = d0.replace(qpos=d0.qpos.at[2, 2].add(1.0))
-    noise = 0.3 * jax.random.normal(jax.random.PRNGKey(6), (SUBSTEPS, 3, env.action_size))
-
-    def one(d, u):
-        q, qd = d.qpos[c.qpos_joint], d.qvel[c.qvel_joint]
-        tau = jnp.clip(c.kp * (c.q0 + u - q) - c.kd * qd, -c.torque_limit, c.torque_limit)
-        return step(sys, d.replace(ctrl=tau))
-
-    def run(d):
-        return jax.lax.scan(lambda d, u: (jax.vmap(one)(d, u), None), d, noise)[0]
-
-    compiled = jax.jit(run).lower(d0).compile()
-    return compiled(d0), compiled.as_text()
 
 
 def _assert_same(a, b):
@@ -62,8 +38,8 @@ def test_batched_fixed_loop_is_bitwise_mjx_loop_and_has_known_trip_counts(monkey
     env_while = build_env("go1", "mixed", physics=PhysicsConfig(
         solver_fixed_trips=False, solver_iterations=ITERATIONS))
     env_fixed = build_env("go1", "mixed", physics=PhysicsConfig(solver_iterations=ITERATIONS))
-    a, hlo_while = _batch_rollout(env_while, env_while.physics_step)
-    b, hlo_fixed = _batch_rollout(env_fixed, env_fixed.physics_step)
+    a, hlo_while = batch_rollout(env_while, env_while.physics_step, TOLERANCE)
+    b, hlo_fixed = batch_rollout(env_fixed, env_fixed.physics_step, TOLERANCE)
     assert float(jnp.abs(a._impl.efc_force[:2]).max()) > 1.0   # standing envs: contacts
     assert float(jnp.abs(a._impl.efc_force[2]).max()) == 0.0   # the falling one: none
     assert np.isfinite(np.asarray(a.qpos)).all()
@@ -76,7 +52,7 @@ def test_batched_fixed_loop_is_bitwise_mjx_loop_and_has_known_trip_counts(monkey
     # line search then takes a zero step, so keeping MJX's per-env exit is what makes the
     # loop exact in general, not what changes these numbers)
     monkeypatch.setattr(fixed_solver, "_go_on", lambda m, d, ctx: ctx.solver_niter < 1)
-    c, _ = _batch_rollout(env_fixed, env_fixed.physics_step)
+    c, _ = batch_rollout(env_fixed, env_fixed.physics_step, TOLERANCE)
     assert not np.array_equal(np.asarray(a.qvel), np.asarray(c.qvel))
 
 

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from box_drop_helpers import drop, tilted_box
+from physics_helpers import batch_rollout, drop, tilted_box
 
 from viploco.env import spd_solve as sp
 from viploco.env.factory import build_env
@@ -55,7 +55,6 @@ def test_vmapped_solve_takes_the_whole_batch():
     nested = jax.jit(jax.vmap(jax.vmap(sp.spd_solve)))(h.reshape(3, 4, 5, 5), g.reshape(3, 4, 5))
     assert _rel(nested.reshape(12, 5), ref) < 1e-5
     one_h = jax.vmap(sp.spd_solve, in_axes=(None, 0))(h[0], g)
-    _, _, ref0 = _systems(12, n=5)
     sym0 = 0.5 * (h[0] + h[0].T)
     ref0 = jax.vmap(lambda b: jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(sym0), b))(g)
     assert _rel(one_h, ref0) < 1e-5
@@ -89,26 +88,14 @@ def _cholesky_calls(hlo: str) -> int:
 
 def test_go1_physics_with_unrolled_cholesky_matches_mjx_to_rounding():
     """3 Go1s on mixed terrain, 40 vmapped physics steps under a PD law towards random
-    targets (as tests/env/test_fixed_solver.py): the same states to ~1e-4 with every
-    Cholesky solve of the step by spd_solve, and no Cholesky call of XLA's left in the
-    compiled step."""
-    envs = {u: build_env("go1", "mixed", physics=PhysicsConfig(unrolled_cholesky=u))
-            for u in (False, True)}
-    c = envs[False].c
-    d0 = jax.vmap(envs[False].reset)(jax.random.split(jax.random.PRNGKey(5), 3)).data
-    noise = 0.3 * jax.random.normal(jax.random.PRNGKey(6), (40, 3, envs[False].action_size))
+    targets (tests/env/physics_helpers.py): the same states to ~1e-4 with every Cholesky
+    solve of the step by spd_solve, and no Cholesky call of XLA's left in the compiled
+    step."""
     out = {}
-    for u, env in envs.items():
-        def one(d, a, env=env):
-            q, qd = d.qpos[c.qpos_joint], d.qvel[c.qvel_joint]
-            tau = jnp.clip(c.kp * (c.q0 + a - q) - c.kd * qd, -c.torque_limit, c.torque_limit)
-            return env.physics_step(env.sys, d.replace(ctrl=tau))
-
-        def run(d, one=one):
-            return jax.lax.scan(lambda d, a: (jax.vmap(one)(d, a), None), d, noise)[0]
-
-        compiled = jax.jit(run).lower(d0).compile()
-        out[u] = (compiled(d0), _cholesky_calls(compiled.as_text()))
+    for u in (False, True):
+        env = build_env("go1", "mixed", physics=PhysicsConfig(unrolled_cholesky=u))
+        d, hlo = batch_rollout(env, env.physics_step)
+        out[u] = (d, _cholesky_calls(hlo))
     (a, calls_mjx), (b, calls_unrolled) = out[False], out[True]
     assert float(jnp.abs(a._impl.efc_force).max()) > 1.0        # in contact
     assert np.isfinite(np.asarray(b.qpos)).all()
