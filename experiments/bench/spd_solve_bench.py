@@ -9,13 +9,16 @@ H and (B, n) g, as the solver calls them:
 
 - ``cholesky``: ``cho_solve(cho_factor((H + H^T) / 2), g)``, MJX's Newton step;
 - ``spd_solve``: viploco.env.spd_solve.spd_solve (one Pallas kernel on a CUDA GPU);
-- ``spd_solve_xla``: the same arithmetic as XLA ops (``solve_batch(..., use_pallas=False)``).
+- ``spd_solve_xla``: the per-system unrolled arithmetic as XLA ops
+  (``solve_batch(..., use_pallas=False)``, the path off a GPU);
+- ``spd_solve_ExW`` (``--tiles``): the kernel with E systems per program and W warps.
 
 Each row (printed as it is measured): microseconds per call (median of ``--repeats`` timed calls, each a scan of
 ``--calls`` solves so that launch overhead is amortised as in the env's loop), and the
 largest error against ``cholesky`` relative to its largest entry, and the seconds the timed
-program took to compile (in session 41's only GPU try, with Pallas's default Mosaic GPU
-backend, the script did not finish in 50 s; the kernel now asks for Triton).
+program took to compile. Session 42 (H100): the first kernel (a thread per system, the
+factor written out as n^3 / 6 scalar steps in registers) took 224 s to compile at n = 18;
+the kernel is now tiled (viploco.env.spd_solve._tiled_kernel).
 
 Run: ``python experiments/bench/spd_solve_bench.py [--batch 4096] [--n 18] --out DIR``;
 writes DIR/spd_solve.json and prints the table.
@@ -35,6 +38,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--n", type=int, nargs="+", default=[18], help="system sizes (Go1: 18)")
     ap.add_argument("--calls", type=int, default=100, help="solves per timed program")
     ap.add_argument("--repeats", type=int, default=5, help="timed programs per form")
+    ap.add_argument("--tiles", default="",
+                    help="extra Pallas forms, ENVSxWARPS comma-separated (e.g. 2x2,8x4,8x8): "
+                         "systems per program and warps, against the default "
+                         "spd_solve.ENVS x NUM_WARPS (GPU only)")
     ap.add_argument("--out", default=None, help="folder for spd_solve.json")
     return ap.parse_args(argv)
 
@@ -53,6 +60,10 @@ def main(argv: list[str] | None = None) -> None:
 
     forms = {"cholesky": jax.vmap(cholesky), "spd_solve": jax.vmap(sp.spd_solve),
              "spd_solve_xla": lambda h, g: sp.solve_batch(h, g, use_pallas=False)}
+    for tile in filter(None, args.tiles.split(",")):
+        e, w = (int(v) for v in tile.split("x"))
+        forms[f"spd_solve_{e}x{w}"] = (
+            lambda h, g, e=e, w=w: sp._solve_pallas(h, g, envs=e, num_warps=w))
     rows = []
     for n in args.n:
         a = jax.random.normal(jax.random.PRNGKey(0), (args.batch, n, n))

@@ -126,7 +126,7 @@ def test_lowers_to_one_triton_kernel_for_cuda():
         lowering_platforms=("cuda",)).as_text()
     calls = [ln for ln in text.splitlines() if "stablehlo.custom_call" in ln]
     assert len(calls) == 1 and "xla.gpu.triton" in calls[0]
-    assert "grid_x = 2 " in calls[0]                      # 256 envs / BLOCK
+    assert f"grid_x = {256 // sp.ENVS} " in calls[0]      # a program per ENVS envs
 
 
 SHARDED = textwrap.dedent("""

@@ -10,10 +10,13 @@ experiments/results/gpu_2026-12-25_s41/). The floor of that work is a few micros
 pass over the matrices. viploco.env.fixed_solver uses this module for both
 (``PhysicsConfig.unrolled_cholesky``).
 
-What: :func:`spd_solve` is the Cholesky factorisation and both triangular solves written out
-for one system, with every matrix entry a vector over the envs (``(n, n, B)`` layout, the
-envs minor). On a GPU it is one Pallas (Triton) kernel in which each thread owns one env's
-system and keeps its factor in registers; elsewhere the same code runs as XLA ops. Under
+What: :func:`spd_solve`, the Cholesky factorisation and both triangular solves. On a GPU
+they are one Pallas (Triton) kernel per batch (:func:`_tiled_kernel`): ``ENVS`` systems per
+program, padded to a power-of-2 size, as whole-tile operations, one column per step.
+Elsewhere the same factorisation runs written out per system as XLA ops on the (n, n, B)
+layout, the envs minor (:func:`_solve_lanes`; on a CPU slower than LAPACK: the option is meant
+for GPUs). A first kernel that gave each thread one system's factor in registers was right
+but took 224 s to compile at n = 18 on an H100 (session 42, NOTES). Under
 ``vmap`` (as the env runs MJX) a ``custom_vmap`` rule hands the whole batch to that kernel;
 nested ``vmap`` axes are merged into one batch. Under a ``jit`` whose envs are sharded over
 several devices (viploco.training.distributed), ``custom_partitioning`` tells XLA's
@@ -26,11 +29,15 @@ for bit: the sums run in another order (tests/env/test_spd_solve.py).
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
-BLOCK = 128
-"""Envs per Pallas program (threads per block at the default 4 warps: one env each)."""
+ENVS = 4
+"""Systems per Pallas program: at N = 32 (n = 18 padded) a (4, 32, 32) tile, 32 entries per
+thread at ``NUM_WARPS`` = 4; 1,024 programs at 4,096 envs."""
+NUM_WARPS = 4
 
 
 def _solve_lanes(load_h, load_g, n: int) -> list[jax.Array]:
@@ -65,37 +72,78 @@ def _solve_lanes(load_h, load_g, n: int) -> list[jax.Array]:
     return x  # type: ignore[return-value]
 
 
-def _kernel(h_ref, g_ref, x_ref) -> None:
-    n = g_ref.shape[0]
-    x = _solve_lanes(lambda i, j: h_ref[i, j, :], lambda i: g_ref[i, :], n)
-    for i in range(n):
-        x_ref[i, :] = x[i]
+def _tiled_kernel(h_ref, g_ref, x_ref, *, n: int) -> None:
+    """One program: ``ENVS`` systems, each padded to N x N (N a power of 2, identity in the
+    padding), as (ENVS, N, N) and (ENVS, N) tiles spread over the program's threads.
+
+    Right-looking Cholesky, one column per step: column j of the trailing matrix, its
+    pivot, the factor's column l_j, the rank-1 update A -= l_j l_j^T; the forward solve
+    L y = g rides along (r -= l_j y_j); then the backward solve L^T x = y from the kept
+    columns. Every step is a few whole-tile operations (masked sums pick a column or an
+    entry), so the kernel is ~5 n tile operations, not n^3 / 6 scalar ones."""
+    a = h_ref[...]
+    r = g_ref[...]
+    rows = jax.lax.broadcasted_iota(jnp.int32, r.shape, 1)
+    cols = jax.lax.broadcasted_iota(jnp.int32, a.shape, 2)
+    lcols, invs, ys = [], [], []
+    for j in range(n):
+        col = jnp.sum(jnp.where(cols == j, a, 0.0), axis=2)         # A[:, i, j]
+        inv = jax.lax.rsqrt(jnp.sum(jnp.where(rows == j, col, 0.0), axis=1))
+        lcol = jnp.where(rows >= j, col * inv[:, None], 0.0)        # L[:, i, j]
+        a = a - lcol[:, :, None] * lcol[:, None, :]
+        y = jnp.sum(jnp.where(rows == j, r, 0.0), axis=1) * inv
+        r = r - lcol * y[:, None]
+        lcols.append(lcol)
+        invs.append(inv)
+        ys.append(y)
+    x = jnp.zeros_like(r)
+    for i in reversed(range(n)):
+        xi = (ys[i] - jnp.sum(lcols[i] * x, axis=1)) * invs[i]
+        x = jnp.where(rows == i, xi[:, None], x)
+    x_ref[...] = x
 
 
-def _solve_pallas(h: jax.Array, g: jax.Array, interpret: bool = False) -> jax.Array:
-    """(n, n, B), (n, B) -> (n, B) with one Pallas program per ``BLOCK`` envs (B a multiple
-    of ``BLOCK``)."""
+def _solve_pallas(h: jax.Array, g: jax.Array, interpret: bool = False,
+                  envs: int | None = None, num_warps: int | None = None) -> jax.Array:
+    """(B, n, n), (B, n) -> (B, n): H symmetrised and padded to (B', N, N) (N the next power
+    of 2 of n, B' a multiple of ``envs``; identity in the padding) by XLA, then one Pallas
+    program per ``envs`` systems (:func:`_tiled_kernel`)."""
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as pl_triton
 
-    n, _, b = h.shape
-    return pl.pallas_call(
-        _kernel,
-        out_shape=jax.ShapeDtypeStruct((n, b), h.dtype),
-        grid=(b // BLOCK,),
-        in_specs=[pl.BlockSpec((n, n, BLOCK), lambda i: (0, 0, i)),
-                  pl.BlockSpec((n, BLOCK), lambda i: (0, i))],
-        out_specs=pl.BlockSpec((n, BLOCK), lambda i: (0, i)),
-        # Triton, not the default Mosaic GPU backend: the kernel is scalar code per thread
-        compiler_params=pl_triton.CompilerParams(num_warps=BLOCK // 32, num_stages=1),
+    envs = envs or ENVS
+    num_warps = num_warps or NUM_WARPS
+    b, n = g.shape
+    size = max(2, 1 << (n - 1).bit_length())
+    pad_b = -b % envs
+    sym = 0.5 * (h + jnp.swapaxes(h, 1, 2))
+    hp = jnp.pad(sym, ((0, pad_b), (0, size - n), (0, size - n)))
+    pad_eye = jnp.diag((jnp.arange(size) >= n).astype(h.dtype))
+    hp = hp + pad_eye
+    if pad_b:  # whole identity systems in the padding envs (kept finite; dropped below)
+        hp = hp.at[b:].set(jnp.eye(size, dtype=h.dtype))
+    gp = jnp.pad(g, ((0, pad_b), (0, size - n)))
+    x = pl.pallas_call(
+        functools.partial(_tiled_kernel, n=n),
+        out_shape=jax.ShapeDtypeStruct(gp.shape, g.dtype),
+        grid=(gp.shape[0] // envs,),
+        in_specs=[pl.BlockSpec((envs, size, size), lambda i: (i, 0, 0)),
+                  pl.BlockSpec((envs, size), lambda i: (i, 0))],
+        out_specs=pl.BlockSpec((envs, size), lambda i: (i, 0)),
+        # Triton, not the default Mosaic GPU backend
+        compiler_params=pl_triton.CompilerParams(num_warps=num_warps, num_stages=1),
         interpret=interpret,
-    )(h, g)
+    )(hp, gp)
+    return x[:b, :n]
 
 
 def _solve_xla(h: jax.Array, g: jax.Array) -> jax.Array:
-    """The same arithmetic as the kernel, as XLA ops on (n, n, B) and (n, B)."""
-    n = g.shape[0]
-    return jnp.stack(_solve_lanes(lambda i, j: h[i, j], lambda i: g[i], n))
+    """(B, n, n), (B, n) -> (B, n) by :func:`_solve_lanes` as XLA ops on the (n, n, B) and
+    (n, B) transposes (elementwise over the envs)."""
+    n = g.shape[1]
+    hl, gl = jnp.moveaxis(h, 0, -1), jnp.moveaxis(g, 0, -1)
+    x = _solve_lanes(lambda i, j: hl[i, j], lambda i: gl[i], n)
+    return jnp.moveaxis(jnp.stack(x), -1, 0)
 
 
 def solve_batch(h: jax.Array, g: jax.Array, use_pallas: bool | None = None) -> jax.Array:
@@ -109,20 +157,11 @@ def solve_batch(h: jax.Array, g: jax.Array, use_pallas: bool | None = None) -> j
     if h.shape != (b, n, n):
         raise ValueError(f"solve_batch: H has shape {h.shape}, expected {(b, n, n)} for g of "
                          f"shape {g.shape}")
-    pad = -b % BLOCK
-    hl = jnp.moveaxis(h, 0, -1)
-    gl = jnp.moveaxis(g, 0, -1)
-    if pad:  # identity systems in the padding lanes (kept finite; dropped below)
-        eye = jnp.broadcast_to(jnp.eye(n, dtype=h.dtype)[:, :, None], (n, n, pad))
-        hl = jnp.concatenate([hl, eye], axis=-1)
-        gl = jnp.concatenate([gl, jnp.zeros((n, pad), g.dtype)], axis=-1)
     if use_pallas is None:
-        x = jax.lax.platform_dependent(hl, gl, cuda=_solve_pallas, default=_solve_xla)
-    elif use_pallas:
-        x = _solve_pallas(hl, gl, interpret=jax.default_backend() != "gpu")
-    else:
-        x = _solve_xla(hl, gl)
-    return jnp.moveaxis(x[:, :b], -1, 0)
+        return jax.lax.platform_dependent(h, g, cuda=_solve_pallas, default=_solve_xla)
+    if use_pallas:
+        return _solve_pallas(h, g, interpret=jax.default_backend() != "gpu")
+    return _solve_xla(h, g)
 
 
 def _solve_local(h: jax.Array, g: jax.Array) -> jax.Array:
@@ -201,4 +240,4 @@ def _spd_solve_rule(axis_size: int, in_batched, h: jax.Array, g: jax.Array):
     return _batched(h, g), True
 
 
-__all__ = ["BLOCK", "solve_batch", "spd_solve"]
+__all__ = ["ENVS", "NUM_WARPS", "solve_batch", "spd_solve"]

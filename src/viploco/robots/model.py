@@ -67,11 +67,11 @@ class PhysicsConfig:
     loop."""
     unrolled_cholesky: bool = False
     """Do every n x n Cholesky solve of the physics step (the mass matrix's, and the Newton
-    solver's Hessian systems in every trip) with viploco.env.spd_solve, one Pallas (Triton)
-    kernel with a thread per env on a GPU, instead of XLA's batched Cholesky (cuSOLVER) and
+    solver's Hessian systems in every trip) with viploco.env.spd_solve, one tiled Pallas
+    (Triton) kernel per batch on a GPU, instead of XLA's batched Cholesky (cuSOLVER) and
     triangular solves (cuBLAS): 31 ms of an H100 training iteration in session 41. Equal up
     to float rounding, not bit for bit; ``mjx.Data.qLD`` is then not updated. Off by default
-    until measured on a card (experiments/bench/NOTES.md, session 41); needs
+    until measured on a card (experiments/bench/NOTES.md, sessions 41-42); needs
     ``solver_fixed_trips``. With envs sharded over devices each device solves its own. For
     GPUs: on the CPU the same arithmetic as XLA ops is slower than LAPACK (smoke iteration
     0.126 against 0.073 s) and compiles ~10 s longer per call site."""
