@@ -40,10 +40,11 @@ def _rel(x, ref) -> float:
 
 @pytest.mark.parametrize("use_pallas", [False, True])
 def test_solve_batch_matches_cholesky(use_pallas):
-    """B = 130: one full Pallas block and a padded one (interpreted on the CPU)."""
-    h, g, ref = _systems(130)
+    """B = 129: full Pallas programs and a padded one (interpreted on the CPU)."""
+    assert 129 % sp.ENVS
+    h, g, ref = _systems(129)
     x = jax.jit(lambda h, g: sp.solve_batch(h, g, use_pallas))(h, g)
-    assert x.shape == (130, N)
+    assert x.shape == (129, N)
     assert _rel(x, ref) < 1e-5
 
 

@@ -34,10 +34,12 @@ import functools
 import jax
 import jax.numpy as jnp
 
-ENVS = 4
-"""Systems per Pallas program: at N = 32 (n = 18 padded) a (4, 32, 32) tile, 32 entries per
-thread at ``NUM_WARPS`` = 4; 1,024 programs at 4,096 envs."""
-NUM_WARPS = 4
+ENVS = 2
+"""Systems per Pallas program: at N = 32 (n = 18 padded) a (2, 32, 32) tile, 32 entries per
+thread at ``NUM_WARPS`` = 2; 2,048 programs at 4,096 envs. On an H100 (session 42,
+spd_solve_bench.py, 4,096 systems of n = 18, one call): 51.8 us per solve at 2 x 2, 61.3 at
+4 x 4, 97.6 at 8 x 8 (MJX's cuSOLVER + cuBLAS solve: 116)."""
+NUM_WARPS = 2
 
 
 def _solve_lanes(load_h, load_g, n: int) -> list[jax.Array]:
