@@ -70,8 +70,9 @@ class PhysicsConfig:
     solver's Hessian systems in every trip) with viploco.env.spd_solve, one tiled Pallas
     (Triton) kernel per batch on a GPU, instead of XLA's batched Cholesky (cuSOLVER) and
     triangular solves (cuBLAS): 31 ms of an H100 training iteration in session 41. Equal up
-    to float rounding, not bit for bit; ``mjx.Data.qLD`` is then not updated. Off by default
-    until measured on a card (experiments/bench/NOTES.md, sessions 41-42); needs
+    to float rounding, not bit for bit; ``mjx.Data.qLD`` is then not updated. H100, session
+    42: a training iteration 0.3865 against 0.4142 s (experiments/results/gpu_2026-12-25_s42/).
+    Off by default until a training run with it is measured on a card; needs
     ``solver_fixed_trips``. With envs sharded over devices each device solves its own. For
     GPUs: on the CPU the same arithmetic as XLA ops is slower than LAPACK (smoke iteration
     0.126 against 0.073 s) and compiles ~10 s longer per call site."""
