@@ -11,7 +11,8 @@ H and (B, n) g, as the solver calls them:
 - ``spd_solve``: viploco.env.spd_solve.spd_solve (one Pallas kernel on a CUDA GPU);
 - ``spd_solve_xla``: the per-system unrolled arithmetic as XLA ops
   (``solve_batch(..., use_pallas=False)``, the path off a GPU);
-- ``spd_solve_ExW`` (``--tiles``): the kernel with E systems per program and W warps.
+- ``spd_solve_ExW`` (``--tiles``): the kernel with E systems per program and W warps;
+  ``spd_solve_ExWs`` the same with ``row_by_sum`` (no layout change per column).
 
 Each row (printed as it is measured): microseconds per call (median of ``--repeats`` timed calls, each a scan of
 ``--calls`` solves so that launch overhead is amortised as in the env's loop), and the
@@ -39,9 +40,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--calls", type=int, default=100, help="solves per timed program")
     ap.add_argument("--repeats", type=int, default=5, help="timed programs per form")
     ap.add_argument("--tiles", default="",
-                    help="extra Pallas forms, ENVSxWARPS comma-separated (e.g. 2x2,8x4,8x8): "
+                    help="extra Pallas forms, ENVSxWARPS[s] comma-separated (e.g. 2x2,8x4,2x2s): "
                          "systems per program and warps, against the default "
-                         "spd_solve.ENVS x NUM_WARPS (GPU only)")
+                         "spd_solve.ENVS x NUM_WARPS; a trailing s: the factor's row "
+                         "by a second masked sum (row_by_sum; GPU only)")
     ap.add_argument("--out", default=None, help="folder for spd_solve.json")
     return ap.parse_args(argv)
 
@@ -61,9 +63,10 @@ def main(argv: list[str] | None = None) -> None:
     forms = {"cholesky": jax.vmap(cholesky), "spd_solve": jax.vmap(sp.spd_solve),
              "spd_solve_xla": lambda h, g: sp.solve_batch(h, g, use_pallas=False)}
     for tile in filter(None, args.tiles.split(",")):
-        e, w = (int(v) for v in tile.split("x"))
-        forms[f"spd_solve_{e}x{w}"] = (
-            lambda h, g, e=e, w=w: sp._solve_pallas(h, g, envs=e, num_warps=w))
+        by_sum = tile.endswith("s")
+        e, w = (int(v) for v in tile.rstrip("s").split("x"))
+        forms[f"spd_solve_{tile}"] = (lambda h, g, e=e, w=w, by_sum=by_sum: sp._solve_pallas(
+            h, g, envs=e, num_warps=w, row_by_sum=by_sum))
     rows = []
     for n in args.n:
         a = jax.random.normal(jax.random.PRNGKey(0), (args.batch, n, n))

@@ -48,6 +48,15 @@ def test_solve_batch_matches_cholesky(use_pallas):
     assert _rel(x, ref) < 1e-5
 
 
+def test_kernel_variants_match_cholesky():
+    """The kernel's other tilings and its ``row_by_sum`` form (which the benchmark compares),
+    interpreted: the same solution to rounding."""
+    h, g, ref = _systems(7)
+    for envs, row_by_sum in ((1, False), (4, True)):
+        x = sp._solve_pallas(h, g, interpret=True, envs=envs, row_by_sum=row_by_sum)
+        assert _rel(x, ref) < 1e-5
+
+
 def test_vmapped_solve_takes_the_whole_batch():
     """vmap (the env's), nested vmap and an unbatched H all give the reference; the batch
     reaches ``solve_batch`` whole."""

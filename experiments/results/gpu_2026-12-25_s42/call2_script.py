@@ -1,3 +1,4 @@
+# ruff: noqa  (kept exactly as run)
 # Call 2 of session 42 (H100), written inline on the device machine as /tmp/d.py and run as
 #   source experiments/bench/gpu_setup.sh; timeout 300 python3 /tmp/d.py
 # One jitted solve_batch per Python call: the compile times are real, the per-call times are

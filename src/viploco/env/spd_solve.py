@@ -74,7 +74,7 @@ def _solve_lanes(load_h, load_g, n: int) -> list[jax.Array]:
     return x  # type: ignore[return-value]
 
 
-def _tiled_kernel(h_ref, g_ref, x_ref, *, n: int) -> None:
+def _tiled_kernel(h_ref, g_ref, x_ref, *, n: int, row_by_sum: bool = False) -> None:
     """One program: ``ENVS`` systems, each padded to N x N (N a power of 2, identity in the
     padding), as (ENVS, N, N) and (ENVS, N) tiles spread over the program's threads.
 
@@ -82,17 +82,31 @@ def _tiled_kernel(h_ref, g_ref, x_ref, *, n: int) -> None:
     pivot, the factor's column l_j, the rank-1 update A -= l_j l_j^T; the forward solve
     L y = g rides along (r -= l_j y_j); then the backward solve L^T x = y from the kept
     columns. Every step is a few whole-tile operations (masked sums pick a column or an
-    entry), so the kernel is ~5 n tile operations, not n^3 / 6 scalar ones."""
+    entry), so the kernel is ~5 n tile operations, not n^3 / 6 scalar ones.
+
+    ``row_by_sum``: the factor's column is needed along both tile axes for the rank-1
+    update. By default it is computed along the rows and moved to the other axis (a layout
+    change, through shared memory on a GPU); with ``row_by_sum`` it is also picked from the
+    (symmetric) trailing matrix by a second masked sum, which needs no layout change. Which is
+    faster is a measurement (experiments/bench/spd_solve_bench.py --tiles)."""
     a = h_ref[...]
     r = g_ref[...]
     rows = jax.lax.broadcasted_iota(jnp.int32, r.shape, 1)
     cols = jax.lax.broadcasted_iota(jnp.int32, a.shape, 2)
+    rows3 = jax.lax.broadcasted_iota(jnp.int32, a.shape, 1)
     lcols, invs, ys = [], [], []
     for j in range(n):
         col = jnp.sum(jnp.where(cols == j, a, 0.0), axis=2)         # A[:, i, j]
         inv = jax.lax.rsqrt(jnp.sum(jnp.where(rows == j, col, 0.0), axis=1))
         lcol = jnp.where(rows >= j, col * inv[:, None], 0.0)        # L[:, i, j]
-        a = a - lcol[:, :, None] * lcol[:, None, :]
+        if row_by_sum:
+            cols2 = jax.lax.broadcasted_iota(jnp.int32, r.shape, 1)
+            row = jnp.sum(jnp.where(rows3 == j, a, 0.0), axis=1)    # A[:, j, k]
+            inv_r = jax.lax.rsqrt(jnp.sum(jnp.where(cols2 == j, row, 0.0), axis=1))
+            lrow = jnp.where(cols2 >= j, row * inv_r[:, None], 0.0)  # L[:, k, j]
+        else:
+            lrow = lcol
+        a = a - lcol[:, :, None] * lrow[:, None, :]
         y = jnp.sum(jnp.where(rows == j, r, 0.0), axis=1) * inv
         r = r - lcol * y[:, None]
         lcols.append(lcol)
@@ -106,7 +120,8 @@ def _tiled_kernel(h_ref, g_ref, x_ref, *, n: int) -> None:
 
 
 def _solve_pallas(h: jax.Array, g: jax.Array, interpret: bool = False,
-                  envs: int | None = None, num_warps: int | None = None) -> jax.Array:
+                  envs: int | None = None, num_warps: int | None = None,
+                  row_by_sum: bool = False) -> jax.Array:
     """(B, n, n), (B, n) -> (B, n): H symmetrised and padded to (B', N, N) (N the next power
     of 2 of n, B' a multiple of ``envs``; identity in the padding) by XLA, then one Pallas
     program per ``envs`` systems (:func:`_tiled_kernel`)."""
@@ -126,7 +141,7 @@ def _solve_pallas(h: jax.Array, g: jax.Array, interpret: bool = False,
         hp = hp.at[b:].set(jnp.eye(size, dtype=h.dtype))
     gp = jnp.pad(g, ((0, pad_b), (0, size - n)))
     x = pl.pallas_call(
-        functools.partial(_tiled_kernel, n=n),
+        functools.partial(_tiled_kernel, n=n, row_by_sum=row_by_sum),
         out_shape=jax.ShapeDtypeStruct(gp.shape, g.dtype),
         grid=(gp.shape[0] // envs,),
         in_specs=[pl.BlockSpec((envs, size, size), lambda i: (i, 0, 0)),
