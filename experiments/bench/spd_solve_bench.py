@@ -12,7 +12,8 @@ H and (B, n) g, as the solver calls them:
 - ``spd_solve_xla``: the per-system unrolled arithmetic as XLA ops
   (``solve_batch(..., use_pallas=False)``, the path off a GPU);
 - ``spd_solve_ExW`` (``--tiles``): the kernel with E systems per program and W warps;
-  ``spd_solve_ExWs`` the same with ``row_by_sum`` (no layout change per column).
+  suffix ``s`` with ``row_by_sum`` (no layout change per column), ``g`` with ``gather`` (H
+  read in place, no padded copy).
 
 Each row (printed as it is measured): microseconds per call (median of ``--repeats`` timed calls, each a scan of
 ``--calls`` solves so that launch overhead is amortised as in the env's loop), and the
@@ -28,6 +29,7 @@ writes DIR/spd_solve.json and prints the table.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from pathlib import Path
@@ -40,10 +42,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--calls", type=int, default=100, help="solves per timed program")
     ap.add_argument("--repeats", type=int, default=5, help="timed programs per form")
     ap.add_argument("--tiles", default="",
-                    help="extra Pallas forms, ENVSxWARPS[s] comma-separated (e.g. 2x2,8x4,2x2s): "
+                    help="extra Pallas forms, ENVSxWARPS[s][g] comma-separated (e.g. 2x2,8x4,2x2sg): "
                          "systems per program and warps, against the default "
-                         "spd_solve.ENVS x NUM_WARPS; a trailing s: the factor's row "
-                         "by a second masked sum (row_by_sum; GPU only)")
+                         "spd_solve.ENVS x NUM_WARPS; s: the factor's row by a second "
+                         "masked sum (row_by_sum); g: H read by masked gathers, no padded "
+                         "copy (gather); GPU only")
     ap.add_argument("--out", default=None, help="folder for spd_solve.json")
     return ap.parse_args(argv)
 
@@ -63,10 +66,12 @@ def main(argv: list[str] | None = None) -> None:
     forms = {"cholesky": jax.vmap(cholesky), "spd_solve": jax.vmap(sp.spd_solve),
              "spd_solve_xla": lambda h, g: sp.solve_batch(h, g, use_pallas=False)}
     for tile in filter(None, args.tiles.split(",")):
-        by_sum = tile.endswith("s")
-        e, w = (int(v) for v in tile.rstrip("s").split("x"))
-        forms[f"spd_solve_{tile}"] = (lambda h, g, e=e, w=w, by_sum=by_sum: sp._solve_pallas(
-            h, g, envs=e, num_warps=w, row_by_sum=by_sum))
+        m = re.fullmatch(r"(\d+)x(\d+)([sg]*)", tile)
+        if m is None:
+            raise SystemExit(f"--tiles: {tile!r} is not ENVSxWARPS[s][g] (e.g. 2x2, 2x2sg)")
+        kw = dict(envs=int(m[1]), num_warps=int(m[2]), row_by_sum="s" in m[3],
+                  gather="g" in m[3])
+        forms[f"spd_solve_{tile}"] = lambda h, g, kw=kw: sp._solve_pallas(h, g, **kw)
     rows = []
     for n in args.n:
         a = jax.random.normal(jax.random.PRNGKey(0), (args.batch, n, n))

@@ -49,11 +49,13 @@ def test_solve_batch_matches_cholesky(use_pallas):
 
 
 def test_kernel_variants_match_cholesky():
-    """The kernel's other tilings and its ``row_by_sum`` form (which the benchmark compares),
-    interpreted: the same solution to rounding."""
+    """The kernel's other tilings, its ``row_by_sum`` form and its ``gather`` form (B = 7:
+    a partial last program read by masks), which the benchmark compares, interpreted: the
+    same solution to rounding."""
     h, g, ref = _systems(7)
-    for envs, row_by_sum in ((1, False), (4, True)):
-        x = sp._solve_pallas(h, g, interpret=True, envs=envs, row_by_sum=row_by_sum)
+    for envs, row_by_sum, gather in ((1, False, False), (4, True, False), (4, False, True)):
+        x = sp._solve_pallas(h, g, interpret=True, envs=envs, row_by_sum=row_by_sum,
+                             gather=gather)
         assert _rel(x, ref) < 1e-5
 
 

@@ -74,9 +74,8 @@ def _solve_lanes(load_h, load_g, n: int) -> list[jax.Array]:
     return x  # type: ignore[return-value]
 
 
-def _tiled_kernel(h_ref, g_ref, x_ref, *, n: int, row_by_sum: bool = False) -> None:
-    """One program: ``ENVS`` systems, each padded to N x N (N a power of 2, identity in the
-    padding), as (ENVS, N, N) and (ENVS, N) tiles spread over the program's threads.
+def _factor_solve_tile(a: jax.Array, r: jax.Array, n: int, row_by_sum: bool) -> jax.Array:
+    """x for (E, N, N) symmetric ``a`` (identity in any padding past n) and (E, N) ``r``.
 
     Right-looking Cholesky, one column per step: column j of the trailing matrix, its
     pivot, the factor's column l_j, the rank-1 update A -= l_j l_j^T; the forward solve
@@ -89,8 +88,6 @@ def _tiled_kernel(h_ref, g_ref, x_ref, *, n: int, row_by_sum: bool = False) -> N
     change, through shared memory on a GPU); with ``row_by_sum`` it is also picked from the
     (symmetric) trailing matrix by a second masked sum, which needs no layout change. Which is
     faster is a measurement (experiments/bench/spd_solve_bench.py --tiles)."""
-    a = h_ref[...]
-    r = g_ref[...]
     rows = jax.lax.broadcasted_iota(jnp.int32, r.shape, 1)
     cols = jax.lax.broadcasted_iota(jnp.int32, a.shape, 2)
     rows3 = jax.lax.broadcasted_iota(jnp.int32, a.shape, 1)
@@ -100,10 +97,9 @@ def _tiled_kernel(h_ref, g_ref, x_ref, *, n: int, row_by_sum: bool = False) -> N
         inv = jax.lax.rsqrt(jnp.sum(jnp.where(rows == j, col, 0.0), axis=1))
         lcol = jnp.where(rows >= j, col * inv[:, None], 0.0)        # L[:, i, j]
         if row_by_sum:
-            cols2 = jax.lax.broadcasted_iota(jnp.int32, r.shape, 1)
             row = jnp.sum(jnp.where(rows3 == j, a, 0.0), axis=1)    # A[:, j, k]
-            inv_r = jax.lax.rsqrt(jnp.sum(jnp.where(cols2 == j, row, 0.0), axis=1))
-            lrow = jnp.where(cols2 >= j, row * inv_r[:, None], 0.0)  # L[:, k, j]
+            inv_r = jax.lax.rsqrt(jnp.sum(jnp.where(rows == j, row, 0.0), axis=1))
+            lrow = jnp.where(rows >= j, row * inv_r[:, None], 0.0)  # L[:, k, j]
         else:
             lrow = lcol
         a = a - lcol[:, :, None] * lrow[:, None, :]
@@ -116,15 +112,48 @@ def _tiled_kernel(h_ref, g_ref, x_ref, *, n: int, row_by_sum: bool = False) -> N
     for i in reversed(range(n)):
         xi = (ys[i] - jnp.sum(lcols[i] * x, axis=1)) * invs[i]
         x = jnp.where(rows == i, xi[:, None], x)
-    x_ref[...] = x
+    return x
+
+
+def _tiled_kernel(h_ref, g_ref, x_ref, *, n: int, row_by_sum: bool) -> None:
+    """One program: ``ENVS`` systems, each padded by XLA to N x N (N a power of 2, identity
+    in the padding), as (ENVS, N, N) and (ENVS, N) blocks spread over the program's
+    threads (:func:`_factor_solve_tile`)."""
+    x_ref[...] = _factor_solve_tile(h_ref[...], g_ref[...], n, row_by_sum)
+
+
+def _gather_kernel(h_ref, g_ref, x_ref, *, n: int, b: int, envs: int, size: int,
+                   row_by_sum: bool) -> None:
+    """One program: ``envs`` systems read straight from the flat (B n n,) H and (B n,) g
+    (masked gathers of both triangles, averaged; identity in the padding), solved as
+    :func:`_factor_solve_tile`, x stored masked into the flat (B n,) output. No padded copy
+    of H in memory (the tiled kernel's XLA pad writes and reads 3.2x H at n = 18)."""
+    from jax.experimental import pallas as pl
+    from jax.experimental.pallas import triton as pl_triton
+
+    env3 = pl.program_id(0) * envs + jax.lax.broadcasted_iota(jnp.int32, (envs, size, size), 0)
+    i3 = jax.lax.broadcasted_iota(jnp.int32, (envs, size, size), 1)
+    k3 = jax.lax.broadcasted_iota(jnp.int32, (envs, size, size), 2)
+    ok3 = (env3 < b) & (i3 < n) & (k3 < n)
+    base = env3 * (n * n)
+    upper = pl_triton.load(h_ref.at[base + i3 * n + k3], mask=ok3, other=0.0)
+    lower = pl_triton.load(h_ref.at[base + k3 * n + i3], mask=ok3, other=0.0)
+    a = 0.5 * (upper + lower) + jnp.where((i3 == k3) & ~ok3, 1.0, 0.0)
+    env2 = pl.program_id(0) * envs + jax.lax.broadcasted_iota(jnp.int32, (envs, size), 0)
+    i2 = jax.lax.broadcasted_iota(jnp.int32, (envs, size), 1)
+    ok2 = (env2 < b) & (i2 < n)
+    at = env2 * n + i2
+    r = pl_triton.load(g_ref.at[at], mask=ok2, other=0.0)
+    pl_triton.store(x_ref.at[at], _factor_solve_tile(a, r, n, row_by_sum), mask=ok2)
 
 
 def _solve_pallas(h: jax.Array, g: jax.Array, interpret: bool = False,
                   envs: int | None = None, num_warps: int | None = None,
-                  row_by_sum: bool = False) -> jax.Array:
-    """(B, n, n), (B, n) -> (B, n): H symmetrised and padded to (B', N, N) (N the next power
-    of 2 of n, B' a multiple of ``envs``; identity in the padding) by XLA, then one Pallas
-    program per ``envs`` systems (:func:`_tiled_kernel`)."""
+                  row_by_sum: bool = False, gather: bool = False) -> jax.Array:
+    """(B, n, n), (B, n) -> (B, n), one Pallas program per ``envs`` systems. By default
+    (:func:`_tiled_kernel`) H is symmetrised and padded to (B', N, N) by XLA first (N the
+    next power of 2 of n, B' a multiple of ``envs``; identity in the padding); with
+    ``gather`` the kernel reads H and g as they are (:func:`_gather_kernel`)."""
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as pl_triton
 
@@ -132,7 +161,18 @@ def _solve_pallas(h: jax.Array, g: jax.Array, interpret: bool = False,
     num_warps = num_warps or NUM_WARPS
     b, n = g.shape
     size = max(2, 1 << (n - 1).bit_length())
-    pad_b = -b % envs
+    # Triton, not the default Mosaic GPU backend
+    params = pl_triton.CompilerParams(num_warps=num_warps, num_stages=1)
+    programs = -(-b // envs)
+    if gather:
+        x = pl.pallas_call(
+            functools.partial(_gather_kernel, n=n, b=b, envs=envs, size=size,
+                              row_by_sum=row_by_sum),
+            out_shape=jax.ShapeDtypeStruct((b * n,), g.dtype),
+            grid=(programs,), compiler_params=params, interpret=interpret,
+        )(h.reshape(-1), g.reshape(-1))
+        return x.reshape(b, n)
+    pad_b = programs * envs - b
     sym = 0.5 * (h + jnp.swapaxes(h, 1, 2))
     hp = jnp.pad(sym, ((0, pad_b), (0, size - n), (0, size - n)))
     pad_eye = jnp.diag((jnp.arange(size) >= n).astype(h.dtype))
@@ -143,12 +183,11 @@ def _solve_pallas(h: jax.Array, g: jax.Array, interpret: bool = False,
     x = pl.pallas_call(
         functools.partial(_tiled_kernel, n=n, row_by_sum=row_by_sum),
         out_shape=jax.ShapeDtypeStruct(gp.shape, g.dtype),
-        grid=(gp.shape[0] // envs,),
+        grid=(programs,),
         in_specs=[pl.BlockSpec((envs, size, size), lambda i: (i, 0, 0)),
                   pl.BlockSpec((envs, size), lambda i: (i, 0))],
         out_specs=pl.BlockSpec((envs, size), lambda i: (i, 0)),
-        # Triton, not the default Mosaic GPU backend
-        compiler_params=pl_triton.CompilerParams(num_warps=num_warps, num_stages=1),
+        compiler_params=params,
         interpret=interpret,
     )(hp, gp)
     return x[:b, :n]
