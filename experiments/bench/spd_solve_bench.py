@@ -69,8 +69,8 @@ def main(argv: list[str] | None = None) -> None:
         m = re.fullmatch(r"(\d+)x(\d+)([sg]*)", tile)
         if m is None:
             raise SystemExit(f"--tiles: {tile!r} is not ENVSxWARPS[s][g] (e.g. 2x2, 2x2sg)")
-        kw = dict(envs=int(m[1]), num_warps=int(m[2]), row_by_sum="s" in m[3],
-                  gather="g" in m[3])
+        kw = {"envs": int(m[1]), "num_warps": int(m[2]), "row_by_sum": "s" in m[3],
+              "gather": "g" in m[3]}
         forms[f"spd_solve_{tile}"] = lambda h, g, kw=kw: sp._solve_pallas(h, g, **kw)
     rows = []
     for n in args.n:
