@@ -40,6 +40,11 @@ thread at ``NUM_WARPS`` = 2; 2,048 programs at 4,096 envs. On an H100 (session 4
 spd_solve_bench.py, 4,096 systems of n = 18, one call): 51.8 us per solve at 2 x 2, 61.3 at
 4 x 4, 97.6 at 8 x 8 (MJX's cuSOLVER + cuBLAS solve: 116)."""
 NUM_WARPS = 2
+ROW_BY_SUM = False
+"""With ``GATHER`` below: the kernel form the env uses (the ``row_by_sum`` of
+:func:`_factor_solve_tile`; :func:`_gather_kernel` instead of :func:`_tiled_kernel`). Both
+forms are off: not yet measured on a card (session 42; experiments/bench/gpu_call_s43a.sh)."""
+GATHER = False
 
 
 def _solve_lanes(load_h, load_g, n: int) -> list[jax.Array]:
@@ -149,7 +154,7 @@ def _gather_kernel(h_ref, g_ref, x_ref, *, n: int, b: int, envs: int, size: int,
 
 def _solve_pallas(h: jax.Array, g: jax.Array, interpret: bool = False,
                   envs: int | None = None, num_warps: int | None = None,
-                  row_by_sum: bool = False, gather: bool = False) -> jax.Array:
+                  row_by_sum: bool | None = None, gather: bool | None = None) -> jax.Array:
     """(B, n, n), (B, n) -> (B, n), one Pallas program per ``envs`` systems. By default
     (:func:`_tiled_kernel`) H is symmetrised and padded to (B', N, N) by XLA first (N the
     next power of 2 of n, B' a multiple of ``envs``; identity in the padding); with
@@ -159,6 +164,8 @@ def _solve_pallas(h: jax.Array, g: jax.Array, interpret: bool = False,
 
     envs = envs or ENVS
     num_warps = num_warps or NUM_WARPS
+    row_by_sum = ROW_BY_SUM if row_by_sum is None else row_by_sum
+    gather = GATHER if gather is None else gather
     b, n = g.shape
     size = max(2, 1 << (n - 1).bit_length())
     # Triton, not the default Mosaic GPU backend
@@ -296,4 +303,4 @@ def _spd_solve_rule(axis_size: int, in_batched, h: jax.Array, g: jax.Array):
     return _batched(h, g), True
 
 
-__all__ = ["ENVS", "NUM_WARPS", "solve_batch", "spd_solve"]
+__all__ = ["ENVS", "GATHER", "NUM_WARPS", "ROW_BY_SUM", "solve_batch", "spd_solve"]
