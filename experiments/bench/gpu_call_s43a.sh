@@ -16,11 +16,11 @@
 #   (+10.4 %, at 4x4). Prediction at 2x2: +10 to +14 %.
 # (3) iteration_bench.py --variants default,unrolled_cholesky (one process). Session 42,
 #   across two machines: 0.4142 / 0.3865 s (at 4x4). Prediction at 2x2: -27 to -33 ms.
-# Run as: CALL_S=480 timeout 490 bash experiments/bench/gpu_call_s43a.sh 2>&1 | tee $OUT/log.txt
+# Run as: CALL_S=540 timeout 550 bash experiments/bench/gpu_call_s43a.sh 2>&1 | tee $OUT/log.txt
 #   (carry .whl). Comes back as $OUT/results.tar.
 set -u
 source experiments/bench/gpu_setup.sh || exit 1
-CALL_S=${CALL_S:-480}
+CALL_S=${CALL_S:-540}
 START=$SECONDS
 left() { echo $((CALL_S - (SECONDS - START) - 10)); }
 run 90 python3 experiments/bench/spd_solve_bench.py --tiles 1x1,2x1,4x4,1x1s,2x2s,1x1g,2x2g --out $OUT/bench/spd_solve
