@@ -11,11 +11,13 @@
 #   per call at n = 18). Prediction: 1x1 40-50 us, 2x1 within 5 us of 1x1; the s forms
 #   within +-20 % of their plain ones; the g forms 5-12 us faster than theirs. The best
 #   becomes the default.
-# (2) viploco-bench env, mixed terrain, 4,096 envs, default then --physics.unrolled-cholesky
-#   (one process each, same machine). Session 42, across two machines: 494.0k / 545.3k
-#   (+10.4 %, at 4x4). Prediction at 2x2: +10 to +14 %.
-# (3) iteration_bench.py --variants default,unrolled_cholesky (one process). Session 42,
-#   across two machines: 0.4142 / 0.3865 s (at 4x4). Prediction at 2x2: -27 to -33 ms.
+# (2) viploco-bench env, mixed terrain, 4,096 envs, default (the kernel, the default since
+#   session 42) then --physics.no-unrolled-cholesky (MJX's solves) (one process each, same
+#   machine). Session 42, across two machines: 545.3k with the kernel (at 4x4) / 494.0k
+#   with MJX's (+10.4 %). Prediction at 2x2: +10 to +14 %.
+# (3) iteration_bench.py --variants default,mjx_cholesky (one process). Session 42,
+#   across two machines: 0.3865 s with the kernel (at 4x4) / 0.4142 s with MJX's.
+#   Prediction at 2x2: the kernel 27 to 33 ms faster.
 # Run as: CALL_S=540 timeout 550 bash experiments/bench/gpu_call_s43a.sh 2>&1 | tee $OUT/log.txt
 #   (carry .whl). Comes back as $OUT/results.tar.
 set -u
@@ -26,9 +28,9 @@ left() { echo $((CALL_S - (SECONDS - START) - 10)); }
 run 90 python3 experiments/bench/spd_solve_bench.py --tiles 1x1,2x1,4x4,1x1s,2x2s,1x1g,2x2g --out $OUT/bench/spd_solve
 ENV="$B env --robot go1 --envs 4096 --steps 40 --repeats 3 --terrain mixed --no-bare"
 [ $(left) -ge 60 ] && run 60 $ENV --out $OUT/bench/env_go1_mixed_default.json
-[ $(left) -ge 60 ] && run 60 $ENV --physics.unrolled-cholesky \
-  --out $OUT/bench/env_go1_mixed_unrolled_cholesky.json
+[ $(left) -ge 60 ] && run 60 $ENV --physics.no-unrolled-cholesky \
+  --out $OUT/bench/env_go1_mixed_mjx_cholesky.json
 L=$(left); [ $L -ge 240 ] && run $L python3 experiments/bench/iteration_bench.py \
-  --flags "$S32A_FLAGS" --variants unrolled_cholesky,default --iterations ${ITERS:-8} --trace 1 \
+  --flags "$S32A_FLAGS" --variants default,mjx_cholesky --iterations ${ITERS:-8} --trace 1 \
   --out $OUT/bench/iteration_s43a
 tar tf $OUT/results.tar; echo "=== $(date +%T) done"

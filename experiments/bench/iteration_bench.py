@@ -14,7 +14,10 @@ session 39; session 39 timed the new default as the variant ``batched``) and
 as before session 40) and ``ppo_bf16`` (``--ppo.matmul-precision bf16``: PPO's update with
 bf16 matrix products, an option since session 40) and ``unrolled_cholesky``
 (``--env.physics.unrolled-cholesky``: the physics step's Cholesky solves by
-viploco.env.spd_solve, an option since session 41).
+viploco.env.spd_solve, an option since session 41 and the default since session 42, so now the
+same as ``default``; kept for the records of sessions 41-42) and ``mjx_cholesky``
+(``--env.physics.no-unrolled-cholesky``: MJX's cuSOLVER/cuBLAS solves, as before session 42;
+``while_solver`` also turns the option off, as it needs the fixed-trip solver).
 
 Rows: ``s_per_iteration`` (median of ``--iterations`` timed iterations, after the model
 updates have started; each is waited for before the next is dispatched),
@@ -80,9 +83,11 @@ VARIANTS = {"default": [], "updates5": ["--train.model-updates", "5"],
             "unroll1": ["--model.chain-unroll", "1"],
             "mjx_step": ["--env.physics.no-reuse-mass-factor"],
             "in_chain": ["--model.chain-param-grads", "in_chain"],
-            "while_solver": ["--env.physics.no-solver-fixed-trips"],
+            "while_solver": ["--env.physics.no-solver-fixed-trips",
+                             "--env.physics.no-unrolled-cholesky"],
             "ppo_bf16": ["--ppo.matmul-precision", "bf16"],
-            "unrolled_cholesky": ["--env.physics.unrolled-cholesky"]}
+            "unrolled_cholesky": ["--env.physics.unrolled-cholesky"],
+            "mjx_cholesky": ["--env.physics.no-unrolled-cholesky"]}
 
 
 def stream_overlap(kernels: list[dict[str, Any]], threads: dict[tuple[int, int], str],

@@ -36,7 +36,7 @@ def test_batched_fixed_loop_is_bitwise_mjx_loop_and_has_known_trip_counts(monkey
     ``mjx.step`` in tests/env/test_integrator.py."""
     assert PhysicsConfig().solver_fixed_trips       # the default
     env_while = build_env("go1", "mixed", physics=PhysicsConfig(
-        solver_fixed_trips=False, solver_iterations=ITERATIONS))
+        solver_fixed_trips=False, unrolled_cholesky=False, solver_iterations=ITERATIONS))
     env_fixed = build_env("go1", "mixed", physics=PhysicsConfig(solver_iterations=ITERATIONS))
     a, hlo_while = batch_rollout(env_while, env_while.physics_step, TOLERANCE)
     b, hlo_fixed = batch_rollout(env_fixed, env_fixed.physics_step, TOLERANCE)
@@ -60,7 +60,8 @@ def test_one_iteration_matches_mjx():
     """One iteration: MJX runs it without the exit test; one env, not batched."""
     phys = {"solver_iterations": 1}
     env_while = build_env("go1", "rough_flat",
-                          physics=PhysicsConfig(solver_fixed_trips=False, **phys))
+                          physics=PhysicsConfig(solver_fixed_trips=False,
+                                                unrolled_cholesky=False, **phys))
     env_fixed = build_env("go1", "rough_flat", physics=PhysicsConfig(**phys))
     d0 = env_fixed.reset(jax.random.PRNGKey(2)).data
 

@@ -28,7 +28,8 @@ def test_viploco_robots_qualify(robot):
     assert reuses_mass_factor(env.mj_model)
     assert env.physics_step is not mjx.step
     off = build_env(robot, "flat", physics=PhysicsConfig(reuse_mass_factor=False,
-                                                          solver_fixed_trips=False))
+                                                          solver_fixed_trips=False,
+                                                          unrolled_cholesky=False))
     assert off.physics_step is mjx.step
 
 

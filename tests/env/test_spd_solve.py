@@ -98,13 +98,14 @@ def _cholesky_calls(hlo: str) -> int:
     return sum("potrf" in ln and "custom-call" in ln for ln in hlo.splitlines())
 
 
-def test_go1_physics_with_unrolled_cholesky_matches_mjx_to_rounding():
+def test_go1_physics_with_the_kernel_matches_mjx_to_rounding(monkeypatch):
     """3 Go1s on mixed terrain, 40 vmapped physics steps under a PD law towards random
-    targets (tests/env/physics_helpers.py): the same states to ~1e-4 with every Cholesky
-    solve of the step by spd_solve, and no Cholesky call of XLA's left in the compiled
-    step."""
+    targets (tests/env/physics_helpers.py), with every Cholesky solve of the step by the
+    GPU's kernel (interpreted on the CPU): the same states as MJX's to ~1e-4, and no Cholesky
+    call of XLA's left in the compiled step."""
     out = {}
     for u in (False, True):
+        monkeypatch.setattr(sp, "DEFAULT_USE_PALLAS", True if u else None)
         env = build_env("go1", "mixed", physics=PhysicsConfig(unrolled_cholesky=u))
         d, hlo = batch_rollout(env, env.physics_step)
         out[u] = (d, _cholesky_calls(hlo))
@@ -115,6 +116,23 @@ def test_go1_physics_with_unrolled_cholesky_matches_mjx_to_rounding():
     # joint velocities of up to ~10 rad/s after contact events, which amplify the rounding
     np.testing.assert_allclose(np.asarray(b.qvel), np.asarray(a.qvel), atol=1e-2)
     assert calls_mjx >= 3 and calls_unrolled == 0   # M's, Newton's at creation and per trip
+
+
+def test_go1_step_with_the_option_lowers_to_kernels_only_for_cuda():
+    """The option's env step lowered for a CUDA GPU (possible without one) has Triton
+    kernels for its solves and no cuSOLVER/cuBLAS call; on the CPU it falls back to
+    XLA's Cholesky (LAPACK), the same physics as MJX's to rounding."""
+    env = build_env("go1", "mixed", physics=PhysicsConfig(unrolled_cholesky=True))
+    states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(5), 3))
+    step = jax.jit(jax.vmap(lambda d: env.physics_step(env.sys, d)))
+    text = step.trace(states.data).lower(lowering_platforms=("cuda",)).as_text()
+    calls = [ln for ln in text.splitlines() if "stablehlo.custom_call" in ln]
+    assert sum("xla.gpu.triton" in c for c in calls) >= 3
+    assert not [c for c in calls if "cusolver" in c or "potrf" in c or "trsm" in c]
+    mjx_env = build_env("go1", "mixed")
+    a = jax.jit(jax.vmap(lambda d: mjx_env.physics_step(mjx_env.sys, d)))(states.data)
+    b = step(states.data)
+    np.testing.assert_allclose(np.asarray(b.qvel), np.asarray(a.qvel), atol=1e-4)
 
 
 def test_box_on_plane_with_unrolled_cholesky_matches_mjx_step():

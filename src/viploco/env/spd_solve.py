@@ -13,9 +13,10 @@ pass over the matrices. viploco.env.fixed_solver uses this module for both
 What: :func:`spd_solve`, the Cholesky factorisation and both triangular solves. On a GPU
 they are one Pallas (Triton) kernel per batch (:func:`_tiled_kernel`): ``ENVS`` systems per
 program, padded to a power-of-2 size, as whole-tile operations, one column per step.
-Elsewhere the same factorisation runs written out per system as XLA ops on the (n, n, B)
-layout, the envs minor (:func:`_solve_lanes`; on a CPU slower than LAPACK: the option is meant
-for GPUs). A first kernel that gave each thread one system's factor in registers was right
+Elsewhere the solve is XLA's batched Cholesky (LAPACK on a CPU, faster there than any
+unrolled form: the kernel is for GPUs; tests run it interpreted on the CPU). The per-system
+unrolled arithmetic as XLA ops on the (n, n, B) layout (:func:`_solve_lanes`) stays as a
+benchmark form. A first kernel that gave each thread one system's factor in registers was right
 but took 224 s to compile at n = 18 on an H100 (session 42, NOTES). Under
 ``vmap`` (as the env runs MJX) a ``custom_vmap`` rule hands the whole batch to that kernel;
 nested ``vmap`` axes are merged into one batch. Under a ``jit`` whose envs are sharded over
@@ -23,8 +24,8 @@ several devices (viploco.training.distributed), ``custom_partitioning`` tells XL
 partitioner that the solve splits along the batch: each device solves its own envs, with no
 gather or exchange. Not differentiable (the env's physics never is).
 
-The result equals ``cho_solve(cho_factor((H + H^T) / 2), g)`` up to float rounding, not bit
-for bit: the sums run in another order (tests/env/test_spd_solve.py).
+On a GPU the result equals ``cho_solve(cho_factor((H + H^T) / 2), g)`` up to float rounding,
+not bit for bit: the sums run in another order (tests/env/test_spd_solve.py).
 """
 
 from __future__ import annotations
@@ -209,22 +210,39 @@ def _solve_xla(h: jax.Array, g: jax.Array) -> jax.Array:
     return jnp.moveaxis(jnp.stack(x), -1, 0)
 
 
+def _solve_lapack(h: jax.Array, g: jax.Array) -> jax.Array:
+    """(B, n, n), (B, n) -> (B, n) by XLA's batched Cholesky (``cho_factor`` /
+    ``cho_solve``, as MJX solves: LAPACK on a CPU) of the symmetrised H."""
+    sym = 0.5 * (h + jnp.swapaxes(h, 1, 2))
+    return jax.vmap(lambda s, b: jax.scipy.linalg.cho_solve(
+        jax.scipy.linalg.cho_factor(s), b))(sym, g)
+
+
 def solve_batch(h: jax.Array, g: jax.Array, use_pallas: bool | None = None) -> jax.Array:
     """x with H[b] x[b] = g[b] for (B, n, n) H (symmetric positive definite; its two
     triangles are averaged, as MJX does) and (B, n) g; (B, n).
 
-    ``use_pallas``: None (default) the Pallas kernel when the program is compiled for a
-    CUDA GPU and XLA ops otherwise; True the kernel everywhere (interpreted off a GPU, for
-    tests); False XLA ops everywhere."""
+    ``use_pallas``: None (default, ``DEFAULT_USE_PALLAS``) the Pallas kernel when the
+    program is compiled for a CUDA GPU and XLA's batched Cholesky otherwise (LAPACK on a CPU,
+    where it is the faster); True the kernel everywhere (interpreted off a GPU, for tests);
+    False the per-system unrolled arithmetic as XLA ops (a benchmark form)."""
     b, n = g.shape
     if h.shape != (b, n, n):
         raise ValueError(f"solve_batch: H has shape {h.shape}, expected {(b, n, n)} for g of "
                          f"shape {g.shape}")
     if use_pallas is None:
-        return jax.lax.platform_dependent(h, g, cuda=_solve_pallas, default=_solve_xla)
+        use_pallas = DEFAULT_USE_PALLAS
+    if use_pallas is None:
+        return jax.lax.platform_dependent(h, g, cuda=_solve_pallas, default=_solve_lapack)
     if use_pallas:
         return _solve_pallas(h, g, interpret=jax.default_backend() != "gpu")
     return _solve_xla(h, g)
+
+
+DEFAULT_USE_PALLAS: bool | None = None
+"""What ``solve_batch``'s None means, read when a program is traced: None (the kernel on a
+CUDA GPU, XLA's Cholesky elsewhere). Tests set it to True to run the env's physics with the
+kernel interpreted on the CPU."""
 
 
 def _solve_local(h: jax.Array, g: jax.Array) -> jax.Array:

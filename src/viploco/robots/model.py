@@ -65,17 +65,18 @@ class PhysicsConfig:
     ``while_loop``, whose data-dependent exit makes a GPU wait on the host before every trip.
     The same physics bit for bit (on the CPU; batched, as the env runs, or not). False: MJX's
     loop."""
-    unrolled_cholesky: bool = False
+    unrolled_cholesky: bool = True
     """Do every n x n Cholesky solve of the physics step (the mass matrix's, and the Newton
-    solver's Hessian systems in every trip) with viploco.env.spd_solve, one tiled Pallas
-    (Triton) kernel per batch on a GPU, instead of XLA's batched Cholesky (cuSOLVER) and
-    triangular solves (cuBLAS): 31 ms of an H100 training iteration in session 41. Equal up
-    to float rounding, not bit for bit; ``mjx.Data.qLD`` is then not updated. H100, session
-    42: a training iteration 0.3865 against 0.4142 s (experiments/results/gpu_2026-12-25_s42/).
-    Off by default until a training run with it is measured on a card; needs
-    ``solver_fixed_trips``. With envs sharded over devices each device solves its own. For
-    GPUs: on the CPU the same arithmetic as XLA ops is slower than LAPACK (smoke iteration
-    0.126 against 0.073 s) and compiles ~10 s longer per call site."""
+    solver's Hessian systems in every trip) with viploco.env.spd_solve: on a GPU one tiled
+    Pallas (Triton) kernel per batch instead of XLA's batched Cholesky (cuSOLVER) and
+    triangular solves (cuBLAS), which took 31 ms of an H100 training iteration in session 41.
+    On a GPU equal to MJX's solves up to float rounding, not bit for bit. H100, session 42:
+    a training iteration 0.3865 against 0.4142 s, the env +10.4 %
+    (experiments/results/gpu_2026-12-25_s42/). Off a GPU the solves stay XLA's Cholesky
+    (LAPACK), and the physics is MJX's bit for bit (tests/env/test_spd_solve.py): no cost on
+    the CPU. ``mjx.Data.qLD`` is not updated. The default since session 42; runs saved
+    before keep it off (viploco.cli.train.ADDED_KEYS). Needs ``solver_fixed_trips``. With
+    envs sharded over devices each device solves its own."""
     max_contact_points: int = 32
     """Cap on contacts passed to the solver (MJX numeric ``max_contact_points``: the nearest
     ones are kept); -1 = no cap. Flat ground has fewer candidates (no effect); on tiles it
@@ -87,8 +88,9 @@ class PhysicsConfig:
         if self.solver_iterations < 1 or self.ls_iterations < 1:
             raise ValueError("PhysicsConfig: solver_iterations and ls_iterations must be >= 1")
         if self.unrolled_cholesky and not self.solver_fixed_trips:
-            raise ValueError("PhysicsConfig: unrolled_cholesky needs solver_fixed_trips "
-                             "(drop --env.physics.no-solver-fixed-trips or the other option)")
+            raise ValueError("PhysicsConfig: unrolled_cholesky (on by default) needs "
+                             "solver_fixed_trips; with --env.physics.no-solver-fixed-trips also "
+                             "pass --env.physics.no-unrolled-cholesky")
 
     @property
     def policy_dt(self) -> float:
