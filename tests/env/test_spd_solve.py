@@ -119,20 +119,22 @@ def test_go1_physics_with_the_kernel_matches_mjx_to_rounding(monkeypatch):
 
 
 def test_go1_step_with_the_option_lowers_to_kernels_only_for_cuda():
-    """The option's env step lowered for a CUDA GPU (possible without one) has Triton
-    kernels for its solves and no cuSOLVER/cuBLAS call; on the CPU it falls back to
-    XLA's Cholesky (LAPACK), the same physics as MJX's to rounding."""
-    env = build_env("go1", "mixed", physics=PhysicsConfig(unrolled_cholesky=True))
+    """The option's env step (the default) lowered for a CUDA GPU (possible without one) has
+    Triton kernels for its solves and no cuSOLVER/cuBLAS call; on the CPU it falls back to
+    XLA's Cholesky (LAPACK), and the 40 steps of the rollout are MJX's bit for bit."""
+    assert PhysicsConfig().unrolled_cholesky                     # the default
+    env = build_env("go1", "mixed")
     states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(5), 3))
     step = jax.jit(jax.vmap(lambda d: env.physics_step(env.sys, d)))
     text = step.trace(states.data).lower(lowering_platforms=("cuda",)).as_text()
     calls = [ln for ln in text.splitlines() if "stablehlo.custom_call" in ln]
     assert sum("xla.gpu.triton" in c for c in calls) >= 3
     assert not [c for c in calls if "cusolver" in c or "potrf" in c or "trsm" in c]
-    mjx_env = build_env("go1", "mixed")
-    a = jax.jit(jax.vmap(lambda d: mjx_env.physics_step(mjx_env.sys, d)))(states.data)
-    b = step(states.data)
-    np.testing.assert_allclose(np.asarray(b.qvel), np.asarray(a.qvel), atol=1e-4)
+    b, _ = batch_rollout(env, env.physics_step)
+    mjx_env = build_env("go1", "mixed", physics=PhysicsConfig(unrolled_cholesky=False))
+    a, _ = batch_rollout(mjx_env, mjx_env.physics_step)
+    np.testing.assert_array_equal(np.asarray(b.qpos), np.asarray(a.qpos))
+    np.testing.assert_array_equal(np.asarray(b.qvel), np.asarray(a.qvel))
 
 
 def test_box_on_plane_with_unrolled_cholesky_matches_mjx_step():
