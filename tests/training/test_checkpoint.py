@@ -154,16 +154,42 @@ def test_resume_accepts_an_added_key_at_its_old_behaviour(tmp_path):
     assert json.loads((out / "config.resume-1.json").read_text()) == CONFIG
 
 
-def test_train_cli_lists_added_keys_that_exist_with_their_defaults():
-    """Every ``ADDED_KEYS`` entry names a real config field, and its value is that field's
-    default (a fresh run then writes it, an old run resumes without it)."""
+def test_added_keys_name_real_fields_and_rebuild_configs_saved_without_them(tmp_path):
+    """Every ``ADDED_KEYS`` entry names a real config field. A config saved without those
+    keys is rebuilt with their old values (not today's defaults: ``unrolled_cholesky`` is on
+    by default since session 42, off for older runs and bundles), and its run resumes."""
+    import pathlib as _pl
+
     from viploco.cli.train import ADDED_KEYS
-    from viploco.training.config import ExperimentConfig, config_to_dict
+    from viploco.training.config import ExperimentConfig, config_from_dict, config_to_dict
+    from viploco.training.export import read_config
     from viploco.training.rundir import flatten_config
 
-    flat = flatten_config(config_to_dict(ExperimentConfig()))
+    fresh = config_to_dict(ExperimentConfig())
+    assert set(ADDED_KEYS) <= set(flatten_config(fresh))
+    old = json.loads(json.dumps(fresh))
+    for key in ADDED_KEYS:
+        *parents, leaf = key.split(".")
+        node = old
+        for p in parents:
+            node = node[p]
+        del node[leaf]
+    rebuilt = config_from_dict(ExperimentConfig, old, ADDED_KEYS)
+    flat = flatten_config(config_to_dict(rebuilt))
     for key, value in ADDED_KEYS.items():
         assert flat[key] == value, key
+    assert ExperimentConfig().env.physics.unrolled_cholesky
+    assert not rebuilt.env.physics.unrolled_cholesky
+    out = tmp_path / "run"
+    prepare_run_dir(out, {"experiment": old}, resume=False)
+    again = {"experiment": config_to_dict(rebuilt)}
+    added = {f"experiment.{k}": v for k, v in ADDED_KEYS.items()}
+    assert prepare_run_dir(out, again, resume=True, added_keys=added) == out.resolve()
+    # the built-in policy was saved before the kernel: it keeps MJX's solves
+    import viploco
+
+    bundle = _pl.Path(viploco.__file__).parent / "assets" / "go1_policy"
+    assert not read_config(bundle).env.physics.unrolled_cholesky
 
 
 def test_resume_allows_listed_keys(tmp_path):

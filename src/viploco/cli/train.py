@@ -29,7 +29,13 @@ import tyro
 
 from viploco.bench.common import peak_device_memory_bytes
 from viploco.cli import helptext
-from viploco.training.config import PRESETS, ExperimentConfig, config_from_dict, config_to_dict
+from viploco.training.config import (
+    ADDED_KEYS,
+    PRESETS,
+    ExperimentConfig,
+    config_from_dict,
+    config_to_dict,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,26 +69,6 @@ class TrainArgs:
 
 
 ALLOWED_TO_DIFFER = ("train.iterations", "train.checkpoint_every", "train.log_every")
-ADDED_KEYS = {"env.randomization.pushes": True, "model.x_stop_gradient": False,
-              "model.estimator_zero_init": False, "model.estimator_nominal_bias": False,
-              "model.com_loss_normalized": False, "model.com_variance_floor": 1e-4,
-              "model.prior_semi_implicit": False, "env.centerline_lookahead": None,
-              "model.chain_remat": "dots", "model.chain_unroll": 4,
-              "env.physics.reuse_mass_factor": True, "model.chain_param_grads": "batched",
-              "env.physics.solver_fixed_trips": True, "ppo.matmul_precision": "default",
-              "env.physics.unrolled_cholesky": False}
-"""Config keys added after runs were saved without them, with the value that behaves as the
-code did before (a run saved without the key resumes when it has that value). Add a key
-here only when that value reproduces the old behaviour exactly (``model.chain_remat``: every
-setting computes the same values and gradients; runs before it had NONE; likewise
-``model.chain_unroll``, to float rounding; runs before it had 1; ``model.chain_param_grads``,
-to float rounding; runs before it had IN_CHAIN; and
-``env.physics.reuse_mass_factor``: the same physics bit for bit, plain ``mjx.step`` before;
-``env.physics.solver_fixed_trips``: the same physics bit for bit on the CPU, MJX's solver loop
-before; ``ppo.matmul_precision``: the backend default, as before the option;
-``env.physics.unrolled_cholesky``: off, MJX's Cholesky solves, as before the option)."""
-
-
 def _saved_defaults(run_dir: Path) -> tuple[ExperimentConfig, str] | None:
     """The experiment config and preset saved in ``run_dir/config.json``, or None when there
     is none to read (``run`` then reports the problem with its fix)."""
@@ -90,7 +76,8 @@ def _saved_defaults(run_dir: Path) -> tuple[ExperimentConfig, str] | None:
 
     try:
         saved = load_config(run_dir)
-        return config_from_dict(ExperimentConfig, saved["experiment"]), str(saved["preset"])
+        return (config_from_dict(ExperimentConfig, saved["experiment"], ADDED_KEYS),
+                str(saved["preset"]))
     except (RunDirError, KeyError, TypeError, ValueError):
         return None
 

@@ -22,11 +22,12 @@ training iteration was the same with either loop, on an H100 and an H200).
 The solver's pieces (context, line search, constraint and gradient updates) are MJX's own;
 this module only rebuilds the loop around them, and the forward pass that calls it.
 
-With ``unrolled_cholesky`` (``PhysicsConfig.unrolled_cholesky``, off by default), the forward
+With ``unrolled_cholesky`` (``PhysicsConfig.unrolled_cholesky``, on by default), the forward
 pass also does its Cholesky solves another way: the Newton step's Hessian systems (at the
 context's creation and in every trip) and the mass matrix's solves (``qacc_smooth``; the
 integrator's, viploco.env.integrator) go to :mod:`viploco.env.spd_solve`, and MJX's
-``factor_m`` is skipped. The values are the same up to float rounding.
+``factor_m`` is skipped. The values are the same up to float rounding on a GPU, and bit for bit
+on the CPU (where spd_solve is XLA's Cholesky again).
 """
 
 from __future__ import annotations

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -155,10 +156,36 @@ def paper_preset(robot: str = "go1") -> ExperimentConfig:
 PRESETS = {"smoke": smoke_preset, "quick": quick_preset, "paper": paper_preset}
 
 
-def config_from_dict(cls: type, data: Any) -> Any:
+ADDED_KEYS = {"env.randomization.pushes": True, "model.x_stop_gradient": False,
+              "model.estimator_zero_init": False, "model.estimator_nominal_bias": False,
+              "model.com_loss_normalized": False, "model.com_variance_floor": 1e-4,
+              "model.prior_semi_implicit": False, "env.centerline_lookahead": None,
+              "model.chain_remat": "dots", "model.chain_unroll": 4,
+              "env.physics.reuse_mass_factor": True, "model.chain_param_grads": "batched",
+              "env.physics.solver_fixed_trips": True, "ppo.matmul_precision": "default",
+              "env.physics.unrolled_cholesky": False}
+"""Config keys added after runs were saved without them, with the value that behaves as the
+code did before: a saved config without the key is rebuilt with that value
+(:func:`config_from_dict`, for runs and policy bundles), and its run resumes when it has
+that value. Add a key
+here only when that value reproduces the old behaviour exactly (``model.chain_remat``: every
+setting computes the same values and gradients; runs before it had NONE; likewise
+``model.chain_unroll``, to float rounding; runs before it had 1; ``model.chain_param_grads``,
+to float rounding; runs before it had IN_CHAIN; and
+``env.physics.reuse_mass_factor``: the same physics bit for bit, plain ``mjx.step`` before;
+``env.physics.solver_fixed_trips``: the same physics bit for bit on the CPU, MJX's solver loop
+before; ``ppo.matmul_precision``: the backend default, as before the option;
+``env.physics.unrolled_cholesky``: off, MJX's Cholesky solves, as before the option)."""
+
+
+def config_from_dict(cls: type, data: Any, added_keys: Mapping[str, Any] | None = None,
+                     _prefix: str = "") -> Any:
     """Rebuild a (nested) config dataclass from :func:`viploco.cli.train.config_to_dict` output.
 
     Unknown keys raise ``ValueError`` naming them (a config from another viploco version).
+    A field the saved config lacks takes its ``added_keys`` value (dotted path relative to
+    ``cls``; for an ExperimentConfig, :data:`ADDED_KEYS`: the behaviour of the code that saved
+    it) where one is given, else the current default.
     """
     import typing
 
@@ -171,9 +198,17 @@ def config_from_dict(cls: type, data: Any) -> Any:
         raise ValueError(f"{cls.__name__}: unknown field(s) {unknown} in the saved config")
     kwargs = {}
     for f in dataclasses.fields(cls):
+        path = _prefix + f.name
         if f.name not in data:
+            if added_keys and path in added_keys:
+                kwargs[f.name] = _coerce(hints[f.name], added_keys[path])
             continue
-        kwargs[f.name] = _coerce(hints[f.name], data[f.name])
+        tp = hints[f.name]
+        base = typing.get_args(tp)[0] if typing.get_origin(tp) is typing.Annotated else tp
+        if dataclasses.is_dataclass(base) and isinstance(data[f.name], dict):
+            kwargs[f.name] = config_from_dict(base, data[f.name], added_keys, path + ".")
+        else:
+            kwargs[f.name] = _coerce(tp, data[f.name])
     return cls(**kwargs)
 
 

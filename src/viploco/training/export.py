@@ -28,7 +28,12 @@ from flax import struct
 
 from viploco import model as im
 from viploco.training.checkpoint import Checkpointer
-from viploco.training.config import ExperimentConfig, config_from_dict, config_to_dict
+from viploco.training.config import (
+    ADDED_KEYS,
+    ExperimentConfig,
+    config_from_dict,
+    config_to_dict,
+)
 from viploco.training.networks import ActorCriticParams
 from viploco.training.rundir import atomic_write_json
 
@@ -150,7 +155,7 @@ def read_config(path: Path) -> ExperimentConfig:
         raise PolicyLoadError(f"{path} has no config.json: not a viploco run or policy bundle; "
                               "pass a folder written by viploco-train")
     data = json.loads(cfg_file.read_text())
-    return config_from_dict(ExperimentConfig, data["experiment"])
+    return config_from_dict(ExperimentConfig, data["experiment"], ADDED_KEYS)
 
 
 def load_policy(path: Path | str, robot: str | None = None) -> tuple[PolicyBundle, Any]:
