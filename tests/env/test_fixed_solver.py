@@ -37,7 +37,8 @@ def test_batched_fixed_loop_is_bitwise_mjx_loop_and_has_known_trip_counts(monkey
     assert PhysicsConfig().solver_fixed_trips       # the default
     env_while = build_env("go1", "mixed", physics=PhysicsConfig(
         solver_fixed_trips=False, unrolled_cholesky=False, solver_iterations=ITERATIONS))
-    env_fixed = build_env("go1", "mixed", physics=PhysicsConfig(solver_iterations=ITERATIONS))
+    env_fixed = build_env("go1", "mixed", physics=PhysicsConfig(
+        unrolled_cholesky=False, solver_iterations=ITERATIONS))   # MJX's solves: qLD kept
     a, hlo_while = batch_rollout(env_while, env_while.physics_step, TOLERANCE)
     b, hlo_fixed = batch_rollout(env_fixed, env_fixed.physics_step, TOLERANCE)
     assert float(jnp.abs(a._impl.efc_force[:2]).max()) > 1.0   # standing envs: contacts
@@ -62,7 +63,8 @@ def test_one_iteration_matches_mjx():
     env_while = build_env("go1", "rough_flat",
                           physics=PhysicsConfig(solver_fixed_trips=False,
                                                 unrolled_cholesky=False, **phys))
-    env_fixed = build_env("go1", "rough_flat", physics=PhysicsConfig(**phys))
+    env_fixed = build_env("go1", "rough_flat",
+                          physics=PhysicsConfig(unrolled_cholesky=False, **phys))
     d0 = env_fixed.reset(jax.random.PRNGKey(2)).data
 
     def run(step):

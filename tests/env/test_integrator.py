@@ -62,7 +62,11 @@ def test_step_is_bitwise_mjx_step_on_terrain_with_contacts():
     a, b = rollout(mjx.step), rollout(env.physics_step)
     assert float(jnp.abs(a._impl.efc_force).max()) > 1.0    # the solver had contacts to work on
     assert np.isfinite(np.asarray(a.qpos)).all()
+    # every field bit for bit, but the mass matrix's factor: the default step
+    # (PhysicsConfig.unrolled_cholesky) solves without storing it
     for (path, x), y in zip(jax.tree_util.tree_leaves_with_path(a), jax.tree.leaves(b),
                             strict=True):
+        if jax.tree_util.keystr(path) == "._impl.qLD":
+            continue
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y),
                                       err_msg=jax.tree_util.keystr(path))
