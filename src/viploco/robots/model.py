@@ -75,7 +75,7 @@ class PhysicsConfig:
     (experiments/results/gpu_2026-12-25_s42/). Off a GPU the solves stay XLA's Cholesky
     (LAPACK), and the physics is MJX's bit for bit (tests/env/test_spd_solve.py): no cost on
     the CPU. ``mjx.Data.qLD`` is not updated. The default since session 42; runs saved
-    before keep it off (viploco.cli.train.ADDED_KEYS). Needs ``solver_fixed_trips``. With
+    before keep it off (viploco.training.config.ADDED_KEYS). Needs ``solver_fixed_trips``. With
     envs sharded over devices each device solves its own."""
     max_contact_points: int = 32
     """Cap on contacts passed to the solver (MJX numeric ``max_contact_points``: the nearest

@@ -167,15 +167,15 @@ ADDED_KEYS = {"env.randomization.pushes": True, "model.x_stop_gradient": False,
 """Config keys added after runs were saved without them, with the value that behaves as the
 code did before: a saved config without the key is rebuilt with that value
 (:func:`config_from_dict`, for runs and policy bundles), and its run resumes when it has
-that value. Add a key
-here only when that value reproduces the old behaviour exactly (``model.chain_remat``: every
-setting computes the same values and gradients; runs before it had NONE; likewise
-``model.chain_unroll``, to float rounding; runs before it had 1; ``model.chain_param_grads``,
-to float rounding; runs before it had IN_CHAIN; and
+that value. Add a key here only when that value reproduces the old behaviour exactly:
+``model.chain_remat``: every setting computes the same values and gradients, runs before it
+had NONE; likewise ``model.chain_unroll``, to float rounding, runs before it had 1;
+``model.chain_param_grads``, to float rounding, runs before it had IN_CHAIN;
 ``env.physics.reuse_mass_factor``: the same physics bit for bit, plain ``mjx.step`` before;
 ``env.physics.solver_fixed_trips``: the same physics bit for bit on the CPU, MJX's solver loop
 before; ``ppo.matmul_precision``: the backend default, as before the option;
-``env.physics.unrolled_cholesky``: off, MJX's Cholesky solves, as before the option)."""
+``env.physics.unrolled_cholesky``: off, MJX's Cholesky solves, as before the option (the one
+key whose value differs from today's default, on since session 42)."""
 
 
 def config_from_dict(cls: type, data: Any, added_keys: Mapping[str, Any] | None = None,
