@@ -203,29 +203,27 @@ def config_from_dict(cls: type, data: Any, added_keys: Mapping[str, Any] | None 
             if added_keys and path in added_keys:
                 kwargs[f.name] = _coerce(hints[f.name], added_keys[path])
             continue
-        tp = hints[f.name]
-        base = typing.get_args(tp)[0] if typing.get_origin(tp) is typing.Annotated else tp
-        if dataclasses.is_dataclass(base) and isinstance(data[f.name], dict):
-            kwargs[f.name] = config_from_dict(base, data[f.name], added_keys, path + ".")
-        else:
-            kwargs[f.name] = _coerce(tp, data[f.name])
+        kwargs[f.name] = _coerce(hints[f.name], data[f.name], added_keys, path + ".")
     return cls(**kwargs)
 
 
-def _coerce(tp: Any, value: Any) -> Any:
+def _coerce(tp: Any, value: Any, added_keys: Mapping[str, Any] | None = None,
+            prefix: str = "") -> Any:
+    """``value`` as type ``tp``; a nested config dataclass through :func:`config_from_dict`
+    (``added_keys`` and the dotted ``prefix`` of its fields passed on)."""
     import types
     import typing
 
     origin = typing.get_origin(tp)
     if origin is typing.Annotated:
-        return _coerce(typing.get_args(tp)[0], value)
+        return _coerce(typing.get_args(tp)[0], value, added_keys, prefix)
     if origin in (typing.Union, types.UnionType):
         if value is None:
             return None
         args = [a for a in typing.get_args(tp) if a is not type(None)]
-        return _coerce(args[0], value) if len(args) == 1 else value
+        return _coerce(args[0], value, added_keys, prefix) if len(args) == 1 else value
     if dataclasses.is_dataclass(tp):
-        return config_from_dict(tp, value)
+        return config_from_dict(tp, value, added_keys, prefix)
     if isinstance(tp, type) and issubclass(tp, enum.Enum):
         if issubclass(tp, int):
             return tp(int(value))
