@@ -98,18 +98,23 @@ def _cholesky_calls(hlo: str) -> int:
     return sum("potrf" in ln and "custom-call" in ln for ln in hlo.splitlines())
 
 
-def test_go1_physics_with_the_kernel_matches_mjx_to_rounding(monkeypatch):
+@pytest.fixture(scope="module")
+def mjx_rollout():
     """3 Go1s on mixed terrain, 40 vmapped physics steps under a PD law towards random
-    targets (tests/env/physics_helpers.py), with every Cholesky solve of the step by the
-    GPU's kernel (interpreted on the CPU): the same states as MJX's to ~1e-4, and no Cholesky
-    call of XLA's left in the compiled step."""
-    out = {}
-    for u in (False, True):
-        monkeypatch.setattr(sp, "DEFAULT_USE_PALLAS", True if u else None)
-        env = build_env("go1", "mixed", physics=PhysicsConfig(unrolled_cholesky=u))
-        d, hlo = batch_rollout(env, env.physics_step)
-        out[u] = (d, _cholesky_calls(hlo))
-    (a, calls_mjx), (b, calls_unrolled) = out[False], out[True]
+    targets (tests/env/physics_helpers.py), with MJX's solves: (final mjx.Data, HLO text)."""
+    env = build_env("go1", "mixed", physics=PhysicsConfig(unrolled_cholesky=False))
+    return batch_rollout(env, env.physics_step)
+
+
+def test_go1_physics_with_the_kernel_matches_mjx_to_rounding(monkeypatch, mjx_rollout):
+    """The rollout of ``mjx_rollout`` with every Cholesky solve of the step by the GPU's
+    kernel (interpreted on the CPU): the same states as MJX's to ~1e-4, and no Cholesky call
+    of XLA's left in the compiled step."""
+    monkeypatch.setattr(sp, "DEFAULT_USE_PALLAS", True)
+    env = build_env("go1", "mixed", physics=PhysicsConfig(unrolled_cholesky=True))
+    b, hlo = batch_rollout(env, env.physics_step)
+    a, hlo_mjx = mjx_rollout
+    calls_mjx, calls_unrolled = _cholesky_calls(hlo_mjx), _cholesky_calls(hlo)
     assert float(jnp.abs(a._impl.efc_force).max()) > 1.0        # in contact
     assert np.isfinite(np.asarray(b.qpos)).all()
     np.testing.assert_allclose(np.asarray(b.qpos), np.asarray(a.qpos), atol=1e-4)
@@ -118,7 +123,7 @@ def test_go1_physics_with_the_kernel_matches_mjx_to_rounding(monkeypatch):
     assert calls_mjx >= 3 and calls_unrolled == 0   # M's, Newton's at creation and per trip
 
 
-def test_go1_step_with_the_option_lowers_to_kernels_only_for_cuda():
+def test_go1_step_with_the_option_lowers_to_kernels_only_for_cuda(mjx_rollout):
     """The option's env step (the default) lowered for a CUDA GPU (possible without one) has
     Triton kernels for its solves and no cuSOLVER/cuBLAS call; on the CPU it falls back to
     XLA's Cholesky (LAPACK), and the 40 steps of the rollout are MJX's bit for bit."""
@@ -131,8 +136,7 @@ def test_go1_step_with_the_option_lowers_to_kernels_only_for_cuda():
     assert sum("xla.gpu.triton" in c for c in calls) >= 3
     assert not [c for c in calls if "cusolver" in c or "potrf" in c or "trsm" in c]
     b, _ = batch_rollout(env, env.physics_step)
-    mjx_env = build_env("go1", "mixed", physics=PhysicsConfig(unrolled_cholesky=False))
-    a, _ = batch_rollout(mjx_env, mjx_env.physics_step)
+    a = mjx_rollout[0]
     np.testing.assert_array_equal(np.asarray(b.qpos), np.asarray(a.qpos))
     np.testing.assert_array_equal(np.asarray(b.qvel), np.asarray(a.qvel))
 
