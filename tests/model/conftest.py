@@ -30,8 +30,12 @@ from viploco.model import (
     value,
 )
 
-# One layer per MLP on top of the small preset: half the XLA compile time on CPU.
-CFG = dataclasses.replace(small_model_config(), enc_layers=1, head_layers=1)
+# One layer per MLP on top of the small preset: half the XLA compile time on CPU. p^x's
+# output layer starts random (not zero, the default): with a zero estimator and d^x's zero
+# output layer every x would stay at the standing robot, and the tests could not tell the
+# prior's integration or the anchor frames from a constant.
+CFG = dataclasses.replace(small_model_config(), enc_layers=1, head_layers=1,
+                          estimator_zero_init=False)
 # Distinct sizes catch mixed-up axes; a 16x16 image (2 CNN stages) keeps compiles short.
 DIMS = ModelDims(proprio=9, action=5, joints=4, depth_hw=(16, 16))
 T, B = 6, 3

@@ -64,7 +64,14 @@ class ChainParamGrads(enum.Enum):
 
 @dataclasses.dataclass(frozen=True)
 class InternalModelConfig:
-    """Hyper-parameters of the internal model, its loss and its optimiser."""
+    """Hyper-parameters of the internal model, its loss and its optimiser.
+
+    Five options of the kinodynamic estimate x are on by default since session 43
+    (``x_stop_gradient``, ``estimator_zero_init``, ``estimator_nominal_bias``,
+    ``com_loss_normalized``, ``prior_semi_implicit``): without them x drifts away from the
+    state it estimates and the prior's one-step x is worse than a constant (README, "The
+    kinodynamic estimate"). Turning all five off (``--model.no-x-stop-gradient`` ...) gives
+    the paper's Eq. 2 and explicit Euler prior as written."""
 
     # --- sizes -------------------------------------------------------------
     deter: int = 512
@@ -119,7 +126,7 @@ class InternalModelConfig:
     """Weight of the posterior CoM MSE ||x_t - p^x(e_t, h_t)||^2."""
     com_prior_scale: float = 1.0
     """Weight of the prior CoM MSE ||x_{t+1} - d^x(h, x_t)||^2."""
-    com_loss_normalized: bool = False
+    com_loss_normalized: bool = True
     """Divide each entry's squared CoM error by that entry's target variance over the
     batch (without gradient; floor ``com_variance_floor``) in both CoM terms, so every
     entry weighs the same: a constant estimate scores 1 per entry. Off (the plain
@@ -135,15 +142,15 @@ class InternalModelConfig:
     """Weight of the depth reconstruction (MSE)."""
 
     # --- kinodynamic state ---------------------------------------------------
-    x_stop_gradient: bool = False
+    x_stop_gradient: bool = True
     """x enters the GRU, the prior d^x (its network and its Euler step) and the heads
     without gradient, so that only the posterior CoM MSE trains p^x. Off (the paper's
     Eq. 2 as written): every loss also uses x as a free latent, which pulls it away from the
     physical state it estimates (``experiments/model_fit.py``; NOTES, session 26)."""
-    estimator_zero_init: bool = False
+    estimator_zero_init: bool = True
     """p^x's output layer starts at zero weights, so the first estimates are x = 0 rather
     than unit-scale noise (d^x's output layer always starts at zero)."""
-    estimator_nominal_bias: bool = False
+    estimator_nominal_bias: bool = True
     """p^x's output bias starts at the robot's nominal state (``ModelDims.nominal_height``
     and ``nominal_q``, 0 elsewhere) instead of 0, so that with ``estimator_zero_init`` the
     first estimate is the standing robot and the absolute joint angles need not be learned
@@ -153,7 +160,7 @@ class InternalModelConfig:
     dt: float = 0.1
     """Model step [s] used by the explicit Euler rigid-body prior (10 Hz; the
     public code integrates with 0.2 s, a bug)."""
-    prior_semi_implicit: bool = False
+    prior_semi_implicit: bool = True
     """The prior's positions (base position, roll-pitch-yaw, joint angles) integrate the
     velocities *after* the network's force, torque and joint-velocity change (semi-implicit
     Euler), so the network reaches every entry of x_{t+1}. Off (the explicit Euler of the
