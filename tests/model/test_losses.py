@@ -120,12 +120,19 @@ def test_kl_terms_respect_free_bits(train_run, cfg) -> None:
         rtol=1e-5)
 
 
+def _com_terms(m, c) -> float:
+    """The two weighted CoM terms: normalised errors (fraction of variance unexplained) with
+    ``com_loss_normalized`` (the default), plain MSE (Eq. 2 as written) without."""
+    kind = "fvu" if c.com_loss_normalized else "mse"
+    return (c.com_post_scale * m[f"model/com_post_{kind}"]
+            + c.com_prior_scale * m[f"model/com_prior_{kind}"])
+
+
 def test_variational_loss_is_weighted_sum(train_run, cfg) -> None:
     m, c = train_run["history"][0], cfg
     total = (c.reward_scale * m["model/reward_nll"] + c.value_scale * m["model/value_nll"]
              + c.kl_scale * m["model/kl_loss"] + c.cloning_scale * m["model/cloning_nll"]
-             + c.com_post_scale * m["model/com_post_mse"]
-             + c.com_prior_scale * m["model/com_prior_mse"]
+             + _com_terms(m, c)
              + c.recon_proprio_scale * m["model/recon_proprio"]
              + c.recon_depth_scale * m["model/recon_depth"])
     np.testing.assert_allclose(m["model/loss"], total, rtol=1e-5)
@@ -136,9 +143,7 @@ def test_consistency_loss_is_weighted_sum(consistency_metrics, cfg) -> None:
     total = (c.consistency_scale * m["model/consistency"]
              + c.consistency_reward_scale * m["model/reward_nll"]
              + c.consistency_value_scale * m["model/value_nll"]
-             + c.cloning_scale * m["model/cloning_nll"]
-             + c.com_post_scale * m["model/com_post_mse"]
-             + c.com_prior_scale * m["model/com_prior_mse"])
+             + c.cloning_scale * m["model/cloning_nll"] + _com_terms(m, c))
     np.testing.assert_allclose(m["model/loss"], total, rtol=1e-5)
     assert m["model/consistency"] > 0
 

@@ -34,12 +34,16 @@ def _estimator_grads(params, batch, cfg):
 
 
 def test_stop_gradient_leaves_values_and_cuts_the_other_losses_off_p_x(params, batch):
+    base_cfg = dataclasses.replace(CFG, x_stop_gradient=False)  # the option is on by default
     sg_cfg = dataclasses.replace(CFG, x_stop_gradient=True)
-    sg_params = init_params(jax.random.PRNGKey(0), sg_cfg, DIMS)  # the fixture's key
-    for a, b in zip(jax.tree.leaves(params.variables), jax.tree.leaves(sg_params.variables)):
+    base_params = init_params(jax.random.PRNGKey(0), base_cfg, DIMS)  # the fixture's key
+    sg_params = init_params(jax.random.PRNGKey(0), sg_cfg, DIMS)
+    for a, b in zip(jax.tree.leaves(base_params.variables),
+                    jax.tree.leaves(sg_params.variables)):
         np.testing.assert_array_equal(a, b)
     no_post = {"com_post_scale": 0.0}
-    v_base, g_base = _estimator_grads(params, batch, dataclasses.replace(CFG, **no_post))
+    v_base, g_base = _estimator_grads(base_params, batch,
+                                      dataclasses.replace(base_cfg, **no_post))
     v_sg, g_sg = _estimator_grads(sg_params, batch, dataclasses.replace(sg_cfg, **no_post))
     assert float(v_sg) == pytest.approx(float(v_base), rel=1e-6)
     # without the option the heads, the GRU and the prior train p^x through x ...
@@ -50,7 +54,8 @@ def test_stop_gradient_leaves_values_and_cuts_the_other_losses_off_p_x(params, b
 
 def test_stop_gradient_is_part_of_the_model_not_a_loss_field(params):
     with pytest.raises(ValueError):
-        check_compatible(params.cfg, dataclasses.replace(params.cfg, x_stop_gradient=True))
+        check_compatible(params.cfg, dataclasses.replace(
+            params.cfg, x_stop_gradient=not params.cfg.x_stop_gradient))
 
 
 def test_zero_init_zeroes_the_estimator_kernel_only(params):
@@ -128,7 +133,7 @@ def test_semi_implicit_prior_moves_the_joints_by_the_new_joint_velocity(params):
         return InternalModel(cfg, DIMS).apply({"params": variables}, h, x_prev,
                                               method=InternalModel.dynamics_x)
 
-    explicit = split_com_state(prior(CFG))
+    explicit = split_com_state(prior(dataclasses.replace(CFG, prior_semi_implicit=False)))
     semi = split_com_state(prior(dataclasses.replace(CFG, prior_semi_implicit=True)))
     q0, qd0 = split_com_state(x_prev)[4:]
     for i in (2, 3, 5):  # lin vel, ang vel, joint vel: the same update
