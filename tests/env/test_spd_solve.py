@@ -40,8 +40,8 @@ def _rel(x, ref) -> float:
 
 @pytest.mark.parametrize("use_pallas", [False, True])
 def test_solve_batch_matches_cholesky(use_pallas):
-    """B = 129: full Pallas programs and a padded one (interpreted on the CPU)."""
-    assert 129 % sp.ENVS
+    """B = 129, the default form (interpreted on the CPU); a partial last program is in
+    test_kernel_variants_match_cholesky."""
     h, g, ref = _systems(129)
     x = jax.jit(lambda h, g: sp.solve_batch(h, g, use_pallas))(h, g)
     assert x.shape == (129, N)
@@ -53,7 +53,8 @@ def test_kernel_variants_match_cholesky():
     a partial last program read by masks), which the benchmark compares, interpreted: the
     same solution to rounding."""
     h, g, ref = _systems(7)
-    for envs, row_by_sum, gather in ((1, False, False), (4, True, False), (4, False, True)):
+    for envs, row_by_sum, gather in ((1, False, False), (2, False, False), (4, True, False),
+                                     (4, False, True), (1, False, True)):
         x = sp._solve_pallas(h, g, interpret=True, envs=envs, row_by_sum=row_by_sum,
                              gather=gather)
         assert _rel(x, ref) < 1e-5

@@ -11,8 +11,9 @@ pass over the matrices. viploco.env.fixed_solver uses this module for both
 (``PhysicsConfig.unrolled_cholesky``).
 
 What: :func:`spd_solve`, the Cholesky factorisation and both triangular solves. On a GPU
-they are one Pallas (Triton) kernel per batch (:func:`_tiled_kernel`): ``ENVS`` systems per
-program, padded to a power-of-2 size, as whole-tile operations, one column per step.
+they are one Pallas (Triton) kernel per batch (:func:`_gather_kernel`, ``GATHER``): ``ENVS``
+systems per program, read in place into a tile of power-of-2 size, as whole-tile operations,
+one column per step (:func:`_tiled_kernel` the same on a copy that XLA pads first).
 Elsewhere the solve is XLA's batched Cholesky (LAPACK on a CPU, faster there than any
 unrolled form: the kernel is for GPUs; tests run it interpreted on the CPU). The per-system
 unrolled arithmetic as XLA ops on the (n, n, B) layout (:func:`_solve_lanes`) stays as a
@@ -35,17 +36,23 @@ import functools
 import jax
 import jax.numpy as jnp
 
-ENVS = 2
-"""Systems per Pallas program: at N = 32 (n = 18 padded) a (2, 32, 32) tile, 32 entries per
-thread at ``NUM_WARPS`` = 2; 2,048 programs at 4,096 envs. On an H100 (session 42,
-spd_solve_bench.py, 4,096 systems of n = 18, one call): 51.8 us per solve at 2 x 2, 61.3 at
-4 x 4, 97.6 at 8 x 8 (MJX's cuSOLVER + cuBLAS solve: 116)."""
-NUM_WARPS = 2
+ENVS = 1
+"""Systems per Pallas program (with ``GATHER``: one (32, 32) tile, n = 18 padded to N = 32;
+4,096 programs at 4,096 envs). On an H100 (4,096 systems of n = 18, spd_solve_bench.py, one
+call each session; MJX's cuSOLVER + cuBLAS solve: 115-116 us): session 43, 22.8 us at 1 x 1
+with ``GATHER`` (2 x 2 with it 38.3), 50.8 at 1 x 1 without, 49.9 at 2 x 1, 53.1 at 2 x 2
+(session 42's default), 58.4 at 4 x 4; 46.7 at 1 x 1 and 66.3 at 2 x 2 with
+``ROW_BY_SUM``; session 42, 51.8 at 2 x 2, 61.3 at 4 x 4, 97.6 at 8 x 8."""
+NUM_WARPS = 1
+"""Warps per program (see ``ENVS``): fewer warps did better in every pair measured."""
 ROW_BY_SUM = False
-"""With ``GATHER`` below: the kernel form the env uses (the ``row_by_sum`` of
-:func:`_factor_solve_tile`; :func:`_gather_kernel` instead of :func:`_tiled_kernel`). Both
-forms are off: not yet measured on a card (session 42; experiments/bench/gpu_call_s43a.sh)."""
-GATHER = False
+"""The ``row_by_sum`` form of :func:`_factor_solve_tile` in the env: off, because it was
+measured without ``GATHER`` only (1 x 1: 46.7 against 50.8 us; 2 x 2: 66.3 against 53.1);
+the two together have not been on a card."""
+GATHER = True
+"""The env's kernel reads H and g in place (:func:`_gather_kernel`) instead of the padded,
+symmetrised copy XLA writes for :func:`_tiled_kernel`: 22.8 against 50.8 us per solve at
+1 x 1 (session 43, H100), more than the copy's bytes alone predicted (5-12 us)."""
 
 
 def _solve_lanes(load_h, load_g, n: int) -> list[jax.Array]:
