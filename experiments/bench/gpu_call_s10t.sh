@@ -12,6 +12,8 @@
 # CALL_S: the seconds this command may run (default 575). TRAIN_FLAGS: extra viploco-train
 # flags (the recommended x options, sessions 26-27: "--model.x-stop-gradient
 # --model.estimator-zero-init --model.estimator-nominal-bias --model.com-loss-normalized").
+# Since session 43 those options (and --model.prior-semi-implicit) are the defaults: with
+# TRAIN_FLAGS empty the run is the default config.
 # BENCH_FIRST: robots whose flat-ground env row (4096 envs, `viploco-bench env`, at most
 # 120 s each: Cassie's compile outlasted 50 s in session 26) runs before the training, on
 # the same card and inside CALL_S (session 27: "cassie", the row issue 2 still lacks); the
