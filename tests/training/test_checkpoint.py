@@ -157,7 +157,8 @@ def test_resume_accepts_an_added_key_at_its_old_behaviour(tmp_path):
 def test_added_keys_name_real_fields_and_rebuild_configs_saved_without_them(tmp_path):
     """Every ``ADDED_KEYS`` entry names a real config field. A config saved without those
     keys is rebuilt with their old values (not today's defaults: ``unrolled_cholesky`` is on
-    by default since session 42, off for older runs and bundles), and its run resumes."""
+    by default since session 42 and the five x options since session 43, off for older runs
+    and bundles), and its run resumes."""
     import pathlib as _pl
 
     from viploco.cli.train import ADDED_KEYS
@@ -180,6 +181,10 @@ def test_added_keys_name_real_fields_and_rebuild_configs_saved_without_them(tmp_
         assert flat[key] == value, key
     assert ExperimentConfig().env.physics.unrolled_cholesky
     assert not rebuilt.env.physics.unrolled_cholesky
+    x_options = ("x_stop_gradient", "estimator_zero_init", "estimator_nominal_bias",
+                 "com_loss_normalized", "prior_semi_implicit")  # on by default since session 43
+    assert all(getattr(ExperimentConfig().model, o) for o in x_options)
+    assert not any(getattr(rebuilt.model, o) for o in x_options)
     out = tmp_path / "run"
     prepare_run_dir(out, {"experiment": old}, resume=False)
     again = {"experiment": config_to_dict(rebuilt)}

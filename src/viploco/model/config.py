@@ -70,8 +70,9 @@ class InternalModelConfig:
     (``x_stop_gradient``, ``estimator_zero_init``, ``estimator_nominal_bias``,
     ``com_loss_normalized``, ``prior_semi_implicit``): without them x drifts away from the
     state it estimates and the prior's one-step x is worse than a constant (README, "Four
-    options make x an estimate again"; NOTES, session 43). Turning all five off (``--model.no-x-stop-gradient`` ...) gives
-    the paper's Eq. 2 and explicit Euler prior as written."""
+    options make x an estimate again"; NOTES, session 43). Turning all five off
+    (``--model.no-x-stop-gradient`` ...) gives the paper's Eq. 2 and explicit Euler prior as
+    written."""
 
     # --- sizes -------------------------------------------------------------
     deter: int = 512
