@@ -67,12 +67,12 @@ class PhysicsConfig:
     loop."""
     unrolled_cholesky: bool = True
     """Do every n x n Cholesky solve of the physics step (the mass matrix's, and the Newton
-    solver's Hessian systems in every trip) with viploco.env.spd_solve: on a GPU one tiled
+    solver's Hessian systems in every trip) with viploco.env.spd_solve: on a GPU one
     Pallas (Triton) kernel per batch instead of XLA's batched Cholesky (cuSOLVER) and
     triangular solves (cuBLAS), which took 31 ms of an H100 training iteration in session 41.
-    On a GPU equal to MJX's solves up to float rounding, not bit for bit. H100, session 42:
-    a training iteration 0.3865 against 0.4142 s, the env +10.4 %
-    (experiments/results/gpu_2026-12-25_s42/). Off a GPU the solves stay XLA's Cholesky
+    On a GPU equal to MJX's solves up to float rounding, not bit for bit. H100, session 43,
+    one machine: a training iteration 0.383 against 0.419 s, the env +12.1 %
+    (experiments/results/gpu_h100_2026-12-25_s43/). Off a GPU the solves stay XLA's Cholesky
     (LAPACK), and the physics is MJX's bit for bit (tests/env/test_spd_solve.py): no cost on
     the CPU. ``mjx.Data.qLD`` is not updated. The default since session 42; runs saved
     before keep it off (viploco.training.config.ADDED_KEYS). Needs ``solver_fixed_trips``. With

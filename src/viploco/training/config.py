@@ -174,8 +174,10 @@ had NONE; likewise ``model.chain_unroll``, to float rounding, runs before it had
 ``env.physics.reuse_mass_factor``: the same physics bit for bit, plain ``mjx.step`` before;
 ``env.physics.solver_fixed_trips``: the same physics bit for bit on the CPU, MJX's solver loop
 before; ``ppo.matmul_precision``: the backend default, as before the option;
-``env.physics.unrolled_cholesky``: off, MJX's Cholesky solves, as before the option (the one
-key whose value differs from today's default, on since session 42)."""
+``env.physics.unrolled_cholesky``: off, MJX's Cholesky solves, as before the option; the five
+x options (``model.x_stop_gradient`` ... ``model.prior_semi_implicit``): off, as before each
+existed. These six differ from today's defaults (the kernel on since session 42, the x
+options since session 43); every other value here is its field's default."""
 
 
 def config_from_dict(cls: type, data: Any, added_keys: Mapping[str, Any] | None = None,
