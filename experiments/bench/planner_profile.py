@@ -9,9 +9,9 @@ neither full unrolls nor bf16 moved it (NOTES.md). Before building a fused model
 says whether the time is in the kernels themselves (few, long, poorly filled matrix products)
 or between them (many short kernels, launch gaps), and which kernels dominate.
 
-``--variants default,keys_in_chain,after,bf16,bf16_after`` profiles the planner's options
-side by side (step noise drawn inside the chain as before session 7, scoring after the
-rollout, bf16 matrix products), in one process.
+``--variants default,fused,keys_in_chain,after,bf16,bf16_after`` profiles the planner's options
+side by side (the step in fused kernels, step noise drawn inside the chain as before
+session 7, scoring after the rollout, bf16 matrix products), in one process.
 
 Writes ``DIR/planner_profile.json`` (one entry per variant) and prints:
 
@@ -55,6 +55,7 @@ import jax
 from viploco import model as im
 from viploco.bench.common import check_choices, device_name
 from viploco.bench.planner_bench import control_step, default_planner_model
+from viploco.planning.fused_model import fused_planner
 from viploco.planning.mppi import MatmulPrecision, MPPIConfig, PlannerModel, key_as_noise
 
 _COMP = re.compile(r"^(?:ENTRY\s+)?%?([\w.\-]+)\s.*\{\s*$")
@@ -207,8 +208,15 @@ class Variant:
     model: Callable[[], PlannerModel] | None = None
 
 
+def fused_step_planner() -> PlannerModel:
+    """The internal model's PlannerModel with its step and reward in fused kernels
+    (viploco.planning.fused_model): the same plans up to float rounding."""
+    return fused_planner(default_planner_model())
+
+
 VARIANTS = {
     "default": Variant({}),
+    "fused": Variant({}, fused_step_planner),
     "keys_in_chain": Variant({}, keys_in_chain_planner),
     "after": Variant({"score_after_rollout": True}),
     "bf16": Variant({"matmul_precision": MatmulPrecision.BF16}),

@@ -568,13 +568,14 @@ def test_unrolled_planner_has_no_rolled_loops():
 
     assert _rolled_loops(jaxpr(plan, cfg)) == []
     rolled = dataclasses.replace(cfg, **ROLLED)
-    # H-step scans: policy (mean, sampled), iteration 0 with the fixed candidates, one inside
-    # the scan over the N - 1 further iterations, final mean. The reference scores the fixed
-    # candidates alone, then runs all N iterations in the scan: one H-step rollout more.
+    # H-step scans: the policy trajectories (the mean one with the sampled ones: one scan),
+    # iteration 0 with the fixed candidates, one inside the scan over the N - 1 further
+    # iterations, final mean. The reference scores the fixed candidates alone, then runs all
+    # N iterations in the scan: one H-step rollout more.
     h, n = cfg.horizon, cfg.iterations
-    assert sorted(_rolled_loops(jaxpr(plan, rolled))) == [("scan", h)] * 5 + [("scan", n - 1)]
+    assert sorted(_rolled_loops(jaxpr(plan, rolled))) == [("scan", h)] * 4 + [("scan", n - 1)]
     assert sorted(_rolled_loops(jaxpr(_reference_plan, rolled))) == (
-        [("scan", h)] * 5 + [("scan", n)])
+        [("scan", h)] * 4 + [("scan", n)])
 
 
 def test_matmul_precision_reaches_every_product_of_the_plan():

@@ -170,6 +170,15 @@ class PlannerModel:
     """γ per model step with which ``value`` is the discounted tail of the rewards
     (``reward`` at each step): the return Σ γ^k r_k + γ^H V_H uses it unless
     ``MPPIConfig.discount`` is set. None: the model does not say (then the config must)."""
+    prepare: Callable[[Params], Params] | None = None
+    """``prepare(params) -> params``: applied once at the start of every :func:`plan` call,
+    outside the rollouts; the other callables receive its result (e.g. weights rearranged
+    for fused kernels, viploco.planning.fused_model). None: the params as given."""
+    step_reward: Callable[[Params, ModelState, jax.Array, Any],
+                          tuple[ModelState, jax.Array]] | None = None
+    """``step_reward(params, y, action, noise) -> (y_next, reward(y, action))``: ``step`` and
+    ``reward`` in one call, which the candidate rollouts use when given (a model may compute
+    both in fewer kernels). None: the two callables."""
 
 
 def matmul_scope(cfg: MPPIConfig) -> contextlib.AbstractContextManager:
@@ -465,8 +474,12 @@ def _rollout(params: Params, y0: ModelState, actions: jax.Array, step_noise: Any
     def body(carry, inp):
         y, disc, ret, viol = carry
         a, n = inp
-        r = jnp.reshape(model.reward(params, y, a), ())
-        y1 = model.step(params, y, a, n)
+        if model.step_reward is not None:
+            y1, r = model.step_reward(params, y, a, n)
+        else:
+            r = model.reward(params, y, a)
+            y1 = model.step(params, y, a, n)
+        r = jnp.reshape(r, ())
         x1 = model.com_state(y1)
         v = constraint_violation(x1, a, limits)
         return (y1, disc * gamma, ret + disc * r, viol + v), x1
@@ -531,11 +544,14 @@ def policy_rollouts(params: Params, y0: ModelState, step_noise: Any, key: jax.Ar
     All trajectories use the same (H,) ``step_noise`` (the first latent path of the call), so
     with ``latent_samples == 1`` their evaluation replays exactly the states the actor saw.
     """
+    n_mean = 1 if cfg.include_policy_mean else 0
 
-    def one(pol_keys: jax.Array, use_mean: bool) -> jax.Array:
+    def one(pol_keys: jax.Array, use_mean: jax.Array) -> jax.Array:
         def body(y, ks):
             sn, pk = ks
-            a = model.policy_mean(params, y) if use_mean else model.policy(params, y, pk)
+            a = model.policy(params, y, pk)
+            if n_mean:
+                a = jnp.where(use_mean, model.policy_mean(params, y), a)
             a = _clip(jnp.asarray(a, jnp.float32), limits)
             return model.step(params, y, a, sn), a
 
@@ -543,15 +559,10 @@ def policy_rollouts(params: Params, y0: ModelState, step_noise: Any, key: jax.Ar
                                unroll=cfg.unroll_horizon)
         return acts
 
-    n_mean = 1 if cfg.include_policy_mean else 0
-    n_sampled = cfg.policy_samples - n_mean
+    # one scan for all trajectories (the mean one too): H sequential steps, not 2H
     pol_keys = _split_grid(key, (cfg.policy_samples, cfg.horizon))
-    parts = []
-    if n_mean:
-        parts.append(one(pol_keys[0], True)[None])
-    if n_sampled:
-        parts.append(jax.vmap(lambda k: one(k, False))(pol_keys[n_mean:]))
-    return jnp.concatenate(parts, axis=0)
+    use_mean = jnp.arange(cfg.policy_samples) < n_mean
+    return jax.vmap(one)(pol_keys, use_mean)
 
 
 # --------------------------------------------------------------------------------------------
@@ -608,6 +619,8 @@ def _plan(params: Params, plan_state: PlanState, y0: ModelState, key: jax.Array,
         raise ValueError(
             f"plan_state.mean has shape {plan_state.mean.shape}, expected (horizon, na) = "
             f"({h}, {na}); create it with init_plan_state(cfg, na).")
+    if model.prepare is not None:
+        params = model.prepare(params)
     k_eval, k_pol, k_iter = jax.random.split(key, 3)
     step_noise = draw_step_noise(params, k_eval, model, (cfg.latent_samples, h))
     score = functools.partial(evaluate, params, y0, step_noise=step_noise, model=model,

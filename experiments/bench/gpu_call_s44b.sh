@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# GPU call B of session 44: the planner's model step in fused kernels
+# (viploco.planning.fused_model) against the model's own XLA step, on one card.
+# (1) fused_step_bench.py: a 64-step chain on 521 rows (one MPPI iteration's candidates),
+#   paper sizes; the default tiling (32x64x32, 4 warps, 2 stages) and four others.
+#   Floor, written before: the model's step is ~41 kernels, ~170 us (session 30's H200
+#   trace); the fused one is 9 Pallas + ~5 XLA kernels. Prediction: model 150-180 us per
+#   step, fused 50-80 us; differences from the model's step within 1e-3 (TF32 both).
+# (2) planner_profile.py --variants default,fused: one control step at the paper's settings
+#   (72 -> 64 sequential model steps with the policy trajectories in one scan, both
+#   variants). Session 38 (H100): 11.5 ms. Prediction: default 10.0-11.0 ms, fused 4-6 ms,
+#   kernels per control step ~3,200 -> ~1,100.
+# Run as: CALL_S=400 timeout 410 bash experiments/bench/gpu_call_s44b.sh 2>&1 | tee $OUT/log.txt
+#   (carry .whl). Comes back as $OUT/results.tar.
+set -u
+source experiments/bench/gpu_setup.sh || exit 1
+CALL_S=${CALL_S:-400}
+START=$SECONDS
+left() { echo $((CALL_S - (SECONDS - START) - 10)); }
+run 200 python3 experiments/bench/fused_step_bench.py \
+  --blocks ${BLOCKS:-16x64x32w4s2,64x64x32w4s2,32x128x32w4s2,32x64x64w4s3} \
+  --out $OUT/bench/fused_step.json
+L=$(left); [ $L -ge 90 ] && run $L python3 experiments/bench/planner_profile.py \
+  --variants default,fused --calls 10 --out $OUT/bench/planner_profile
+tar tf $OUT/results.tar; echo "=== $(date +%T) done"

@@ -1,0 +1,341 @@
+"""One dense layer with its input's normalisation done in the same GPU kernel.
+
+Why: the planner's model step is a chain of small dense layers (``Dense -> LayerNorm ->
+SiLU`` on ~521 rows, viploco.model.networks). XLA gives each layer three kernels: the matrix
+product, a reduction for the LayerNorm's row statistics, and an elementwise pass that
+normalises and activates, each 2-12 us on an H100 (session 30's trace: ~41 kernels per
+model step, 72 sequential steps per control step; experiments/bench/NOTES.md). Here a
+layer's consumer does its producer's normalisation while it loads its input: one kernel per
+layer instead of three.
+
+What: :func:`fused_dense`, ``out = sum_s prologue_s(x_s) @ W[rows of s] (+ bias)``, where
+the K rows of ``W`` are split into segments, one per input, and each segment's input is
+transformed as it is loaded (:class:`Prologue`):
+
+* ``RAW``: as is;
+* ``SYMLOG``: ``symlog(x)`` with the entries where ``keep`` is 0 set to 0 (the model's view
+  of x, viploco.model.frames);
+* ``LN_SILU``: ``silu(LayerNorm(x))`` with the layer's scale and bias (flax's LayerNorm:
+  eps 1e-6, variance E[x^2] - E[x]^2 clipped at 0), the row statistics computed in the
+  kernel (each program recomputes its rows' statistics: K floats per row, read twice);
+* ``GRU``: the new GRU state h' from the GRU's raw gate pre-activations (B, 3D) and h (B, D)
+  (viploco.model.networks.LayerNormGRU: LayerNorm over the 3D gates, then reset, candidate
+  and update). Programs of the first output column block also store h' (the second output).
+
+An input can be a column window of a wider array (``offset``): the consumer reads its part
+of a fused producer's output in place, without a slicing copy.
+
+On a CUDA GPU it is one Pallas (Triton) kernel, a (row block, column block) grid with the K
+loop inside; elsewhere the same arithmetic as XLA ops (:func:`fused_dense_reference`),
+which tests compare against the kernel interpreted on the CPU. Matrix products use the
+default precision (TF32 on an H100, as XLA's own). Not differentiable (the planner does not
+differentiate the model).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import functools
+
+import jax
+import jax.numpy as jnp
+
+Array = jax.Array
+
+LN_EPS = 1e-6
+"""flax.linen.LayerNorm's default epsilon (the model's LayerNorms use it)."""
+BLOCK_M = 32
+"""Rows per program. 521 candidate rows give 17 row blocks."""
+BLOCK_N = 64
+"""Output columns per program."""
+BLOCK_K = 32
+"""K chunk per loop trip (also the categorical latent's 32 classes)."""
+NUM_WARPS = 4
+"""Warps per program."""
+NUM_STAGES = 2
+"""Triton software-pipelining stages of the K loop."""
+
+
+class Prologue(enum.Enum):
+    """How a segment's input is transformed as the kernel loads it (module docstring)."""
+
+    RAW = "raw"
+    SYMLOG = "symlog"
+    LN_SILU = "ln_silu"
+    GRU = "gru"
+
+
+@dataclasses.dataclass(frozen=True)
+class Segment:
+    """One input of :func:`fused_dense` and its K rows of W (static description).
+
+    ``width``: K rows of W it feeds (for ``GRU``: D, the state size); ``offset``: first
+    column of the input array that it reads (``LN_SILU``/``RAW``/``SYMLOG``: columns
+    ``offset .. offset + width``; ``GRU``: 0)."""
+
+    prologue: Prologue
+    width: int
+    offset: int = 0
+
+
+def _symlog(x: Array) -> Array:
+    return jnp.sign(x) * jnp.log1p(jnp.abs(x))
+
+
+def _ln(x: Array, scale: Array, bias: Array) -> Array:
+    mean = jnp.mean(x, -1, keepdims=True)
+    var = jnp.maximum(jnp.mean(x * x, -1, keepdims=True) - mean * mean, 0.0)
+    return (x - mean) * jax.lax.rsqrt(var + LN_EPS) * scale + bias
+
+
+def _gru_state(parts: Array, h: Array, scale: Array, bias: Array) -> Array:
+    reset, cand, update = jnp.split(_ln(parts, scale, bias), 3, axis=-1)
+    reset = jax.nn.sigmoid(reset)
+    cand = jnp.tanh(reset * cand)
+    update = jax.nn.sigmoid(update - 1.0)
+    return update * cand + (1.0 - update) * h
+
+
+def _segment_input(seg: Segment, arrays: tuple[Array, ...]) -> Array:
+    """The transformed (B, width) input of one segment, as XLA ops."""
+    if seg.prologue is Prologue.GRU:
+        parts, h, scale, bias = arrays
+        return _gru_state(parts, h, scale, bias)
+    x = arrays[0][:, seg.offset: seg.offset + seg.width]
+    if seg.prologue is Prologue.RAW:
+        return x
+    if seg.prologue is Prologue.SYMLOG:
+        return jnp.where(arrays[1] > 0.5, _symlog(x), 0.0)
+    return jax.nn.silu(_ln(x, arrays[1], arrays[2]))
+
+
+def _arity(p: Prologue) -> int:
+    return {Prologue.RAW: 1, Prologue.SYMLOG: 2, Prologue.LN_SILU: 3, Prologue.GRU: 4}[p]
+
+
+def _split_inputs(segments: tuple[Segment, ...], inputs: tuple[Array, ...]
+                  ) -> list[tuple[Array, ...]]:
+    out, i = [], 0
+    for seg in segments:
+        n = _arity(seg.prologue)
+        out.append(tuple(inputs[i: i + n]))
+        i += n
+    if i != len(inputs):
+        raise ValueError(f"fused_dense: the segments take {i} input arrays, got {len(inputs)}.")
+    return out
+
+
+def fused_dense_reference(segments: tuple[Segment, ...], inputs: tuple[Array, ...],
+                          w: Array, bias: Array | None) -> tuple[Array, Array | None]:
+    """:func:`fused_dense` as XLA ops: (out (B, N), h' (B, D) or None)."""
+    parts = _split_inputs(segments, inputs)
+    xs = [_segment_input(s, a) for s, a in zip(segments, parts, strict=True)]
+    out = jnp.concatenate(xs, axis=-1) @ w
+    if bias is not None:
+        out = out + bias
+    h_new = next((x for s, x in zip(segments, xs, strict=True)
+                  if s.prologue is Prologue.GRU), None)
+    return out, h_new
+
+
+def _kernel(*refs, segments: tuple[Segment, ...], widths: tuple[int, ...], b: int, n: int,
+            has_bias: bool, has_gru: bool) -> None:
+    """One program: rows ``pid_m * BLOCK_M ...`` x columns ``pid_n * BLOCK_N ...`` of out.
+
+    ``refs``: the segments' flat input refs (as :func:`_split_inputs`), flat W (K n,),
+    bias (n,) if any, then the flat outputs out (b n,) and h' (b D,) if a GRU segment."""
+    from jax.experimental import pallas as pl
+    from jax.experimental.pallas import triton as plt
+
+    n_in = sum(_arity(s.prologue) for s in segments)
+    in_refs, rest = refs[:n_in], refs[n_in:]
+    w_ref = rest[0]
+    bias_ref = rest[1] if has_bias else None
+    out_ref = rest[1 + has_bias]
+    hnew_ref = rest[2 + has_bias] if has_gru else None
+    bm, bn, bk = BLOCK_M, BLOCK_N, BLOCK_K
+    pid_m, pid_n = pl.program_id(0), pl.program_id(1)
+    rows = pid_m * bm + jax.lax.broadcasted_iota(jnp.int32, (bm, 1), 0)
+    cols = pid_n * bn + jax.lax.broadcasted_iota(jnp.int32, (1, bn), 1)
+    row_ok, col_ok = rows < b, cols < n
+    kk = jax.lax.broadcasted_iota(jnp.int32, (1, bk), 1)       # chunk columns
+    kr = jax.lax.broadcasted_iota(jnp.int32, (bk, 1), 0)       # chunk rows of W
+
+    def load_x(ref, width_total, col0, width, k0):
+        c = k0 + kk
+        ok = row_ok & (c < width)
+        return plt.load(ref.at[rows * width_total + col0 + c], mask=ok, other=0.0), ok
+
+    def row_stats(ref, width_total, col0, width):
+        def body(i, carry):
+            s, ss = carry
+            v, _ = load_x(ref, width_total, col0, width, i * bk)
+            return s + jnp.sum(v, axis=1, keepdims=True), ss + jnp.sum(v * v, 1, keepdims=True)
+
+        zero = jnp.zeros((bm, 1), jnp.float32)
+        s, ss = jax.lax.fori_loop(0, -(-width // bk), body, (zero, zero))
+        mean = s / width
+        var = jnp.maximum(ss / width - mean * mean, 0.0)
+        return mean, jax.lax.rsqrt(var + LN_EPS)
+
+    def vec(ref, k0, width):
+        c = k0 + kk
+        return plt.load(ref.at[c], mask=c < width, other=0.0)
+
+    acc = jnp.zeros((bm, bn), jnp.float32)
+    k_base = 0
+    i = 0
+    for seg, wt in zip(segments, widths, strict=True):
+        arrs = in_refs[i: i + _arity(seg.prologue)]
+        i += _arity(seg.prologue)
+        width = seg.width
+        stats = None
+        if seg.prologue is Prologue.LN_SILU:
+            stats = row_stats(arrs[0], wt, seg.offset, width)
+        elif seg.prologue is Prologue.GRU:
+            stats = row_stats(arrs[0], 3 * width, 0, 3 * width)
+
+        def chunk(k0, seg=seg, wt=wt, arrs=arrs, width=width, stats=stats):
+            if seg.prologue is Prologue.GRU:
+                parts, h, scale, bias = arrs
+                m, r = stats
+                gates = []
+                for g in range(3):
+                    v, ok = load_x(parts, 3 * width, g * width, width, k0)
+                    off = g * width + k0 + kk
+                    gs = plt.load(scale.at[off], mask=(k0 + kk) < width, other=0.0)
+                    gb = plt.load(bias.at[off], mask=(k0 + kk) < width, other=0.0)
+                    gates.append((v - m) * r * gs + gb)
+                hv, ok = load_x(h, width, 0, width, k0)
+                reset = jax.nn.sigmoid(gates[0])
+                cand = jnp.tanh(reset * gates[1])
+                update = jax.nn.sigmoid(gates[2] - 1.0)
+                a = update * cand + (1.0 - update) * hv
+                plt.store(hnew_ref.at[rows * width + k0 + kk], a, mask=ok & (pid_n == 0))
+                return jnp.where(ok, a, 0.0)
+            v, ok = load_x(arrs[0], wt, seg.offset, width, k0)
+            if seg.prologue is Prologue.RAW:
+                return v
+            if seg.prologue is Prologue.SYMLOG:
+                keep = vec(arrs[1], k0, width)
+                return jnp.where(ok & (keep > 0.5), _symlog(v), 0.0)
+            m, r = stats
+            y = (v - m) * r * vec(arrs[1], k0, width) + vec(arrs[2], k0, width)
+            return jnp.where(ok, jax.nn.silu(y), 0.0)
+
+        def body(t, acc, chunk=chunk, width=width, k_base=k_base):
+            k0 = t * bk
+            a = chunk(k0)
+            wrow = k_base + k0 + kr
+            wv = plt.load(w_ref.at[wrow * n + cols], mask=((k0 + kr) < width) & col_ok,
+                          other=0.0)
+            return acc + jnp.dot(a, wv, preferred_element_type=jnp.float32)
+
+        acc = jax.lax.fori_loop(0, -(-width // bk), body, acc)
+        k_base += width
+    if has_bias:
+        acc = acc + plt.load(bias_ref.at[cols], mask=col_ok, other=0.0)
+    plt.store(out_ref.at[rows * n + cols], acc, mask=row_ok & col_ok)
+
+
+def _fused_dense_pallas(segments: tuple[Segment, ...], inputs: tuple[Array, ...], w: Array,
+                        bias: Array | None, interpret: bool = False
+                        ) -> tuple[Array, Array | None]:
+    from jax.experimental import pallas as pl
+    from jax.experimental.pallas import triton as plt
+
+    parts = _split_inputs(segments, inputs)
+    b = parts[0][0].shape[0]
+    n = w.shape[1]
+    widths = tuple(a[0].shape[1] for a in parts)   # row stride of each segment's array
+    gru = [(s, a) for s, a in zip(segments, parts, strict=True) if s.prologue is Prologue.GRU]
+    if len(gru) > 1:
+        raise ValueError("fused_dense: at most one GRU segment.")
+    out_shape = [jax.ShapeDtypeStruct((b * n,), jnp.float32)]
+    if gru:
+        out_shape.append(jax.ShapeDtypeStruct((b * gru[0][0].width,), jnp.float32))
+    flat = [a.astype(jnp.float32).reshape(-1) for a in inputs]
+    flat.append(w.astype(jnp.float32).reshape(-1))
+    if bias is not None:
+        flat.append(bias.astype(jnp.float32).reshape(-1))
+    grid = (-(-b // BLOCK_M), -(-n // BLOCK_N))
+    outs = pl.pallas_call(
+        functools.partial(_kernel, segments=segments, widths=widths, b=b, n=n,
+                          has_bias=bias is not None, has_gru=bool(gru)),
+        out_shape=tuple(out_shape), grid=grid, interpret=interpret,
+        compiler_params=plt.CompilerParams(num_warps=NUM_WARPS, num_stages=NUM_STAGES),
+    )(*flat)
+    out = outs[0].reshape(b, n)
+    h_new = outs[1].reshape(b, gru[0][0].width) if gru else None
+    return out, h_new
+
+
+def _check(segments: tuple[Segment, ...], inputs: tuple[Array, ...], w: Array) -> None:
+    parts = _split_inputs(segments, inputs)
+    k = sum(s.width for s in segments)
+    if w.ndim != 2 or w.shape[0] != k:
+        raise ValueError(f"fused_dense: W has shape {w.shape}, expected ({k}, N) for segments "
+                         f"of widths {[s.width for s in segments]}.")
+    b = parts[0][0].shape[0]
+    for s, a in zip(segments, parts, strict=True):
+        if a[0].ndim != 2 or a[0].shape[0] != b:
+            raise ValueError(f"fused_dense: every input must be (B = {b}, width); got "
+                             f"{a[0].shape} for a {s.prologue.value} segment.")
+        need = 3 * s.width if s.prologue is Prologue.GRU else s.offset + s.width
+        if a[0].shape[1] < need:
+            raise ValueError(f"fused_dense: a {s.prologue.value} segment of width {s.width} "
+                             f"at offset {s.offset} reads {need} columns; its input has "
+                             f"{a[0].shape[1]}.")
+
+
+def fused_dense(segments: tuple[Segment, ...], inputs: tuple[Array, ...], w: Array,
+                bias: Array | None = None, use_pallas: bool | None = None
+                ) -> tuple[Array, Array | None]:
+    """``sum_s prologue_s(inputs of s) @ W[rows of s] (+ bias)`` for (B, ...) inputs.
+
+    Args:
+      segments: static description of each K segment (module docstring).
+      inputs: the segments' arrays in order: ``RAW`` (x,), ``SYMLOG`` (x, keep (width,)),
+        ``LN_SILU`` (x, scale (width,), bias (width,)), ``GRU`` (parts (B, 3D), h (B, D),
+        scale (3D,), bias (3D,)).
+      w: (K, N), K the sum of the segments' widths. bias: (N,) or None.
+      use_pallas: None: the Pallas kernel when compiled for a CUDA GPU, XLA ops elsewhere;
+        True: the kernel everywhere (interpreted off a GPU, for tests); False: XLA ops.
+    Returns:
+      out (B, N) float32, and h' (B, D) of the GRU segment (None without one).
+    """
+    _check(segments, inputs, w)
+    ref = functools.partial(fused_dense_reference, segments)
+    if use_pallas is None:
+        use_pallas = DEFAULT_USE_PALLAS
+    if use_pallas is None:
+        pallas = functools.partial(_fused_dense_pallas, segments)
+        has_gru = any(s.prologue is Prologue.GRU for s in segments)
+
+        def pick(inputs, w, bias):
+            def gpu(*a):
+                return _as_tuple(pallas(a[:-2], a[-2], a[-1]), has_gru)
+
+            def cpu(*a):
+                return _as_tuple(ref(a[:-2], a[-2], a[-1]), has_gru)
+
+            res = jax.lax.platform_dependent(*inputs, w, bias, cuda=gpu, default=cpu)
+            return res[0], (res[1] if has_gru else None)
+
+        if bias is None:
+            bias = jnp.zeros((w.shape[1],), w.dtype)
+        return pick(inputs, w, bias)
+    if use_pallas:
+        return _fused_dense_pallas(segments, inputs, w, bias,
+                                   interpret=jax.default_backend() != "gpu")
+    return ref(inputs, w, bias)
+
+
+DEFAULT_USE_PALLAS: bool | None = None
+"""What ``fused_dense``'s None means, read when a program is traced: None (the kernel on a
+CUDA GPU, XLA ops elsewhere). Tests set it to True to run the kernel interpreted on the CPU."""
+
+
+def _as_tuple(res: tuple[Array, Array | None], has_gru: bool) -> tuple[Array, ...]:
+    return (res[0], res[1]) if has_gru else (res[0],)
