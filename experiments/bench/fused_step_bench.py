@@ -60,16 +60,19 @@ def _time(fn, args, repeats: int) -> float:
 
 def _tiling_name() -> str:
     return (f"{fdm.BLOCK_M}x{fdm.BLOCK_N}x{fdm.BLOCK_K}w{fdm.NUM_WARPS}"
-            f"s{fdm.NUM_STAGES}")
+            f"s{fdm.NUM_STAGES}u{int(fdm.UNROLL)}")
 
 
 def _set_tiling(name: str) -> None:
-    """Set viploco.planning.fused_dense's tiling constants from BMxBNxBKwWsS (read when a
-    program is traced)."""
-    m = re.fullmatch(r"(\d+)x(\d+)x(\d+)w(\d+)s(\d+)", name)
+    """Set viploco.planning.fused_dense's tiling constants from BMxBNxBKwWsSuU (U: 1 unrolled
+    K loops, 0 rolled; read when a program is traced)."""
+    m = re.fullmatch(r"(\d+)x(\d+)x(\d+)w(\d+)s(\d+)u([01])", name)
     if m is None:
-        raise SystemExit(f"--blocks: {name!r} is not BMxBNxBKwWARPSsSTAGES, e.g. 64x64x32w4s2")
-    fdm.BLOCK_M, fdm.BLOCK_N, fdm.BLOCK_K, fdm.NUM_WARPS, fdm.NUM_STAGES = map(int, m.groups())
+        raise SystemExit(f"--blocks: {name!r} is not BMxBNxBKwWARPSsSTAGESuUNROLL, e.g. "
+                         "64x64x32w4s2u1")
+    vals = list(map(int, m.groups()))
+    fdm.BLOCK_M, fdm.BLOCK_N, fdm.BLOCK_K, fdm.NUM_WARPS, fdm.NUM_STAGES = vals[:5]
+    fdm.UNROLL = bool(vals[5])
 
 
 def main() -> None:
@@ -83,7 +86,7 @@ def main() -> None:
                          "force layers at 0, which would hide their differences)")
     ap.add_argument("--blocks", default="",
                     help="comma-separated kernel tilings to time besides the default, each "
-                         "BMxBNxBKwWARPSsSTAGES (e.g. 64x64x32w4s2)")
+                         "BMxBNxBKwWARPSsSTAGESuUNROLL (e.g. 64x64x32w4s2u1)")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     key = jax.random.PRNGKey(0)

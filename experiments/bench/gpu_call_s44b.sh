@@ -2,7 +2,9 @@
 # GPU call B of session 44: the planner's model step in fused kernels
 # (viploco.planning.fused_model) against the model's own XLA step, on one card.
 # (1) fused_step_bench.py: a 64-step chain on 521 rows (one MPPI iteration's candidates),
-#   paper sizes; the default tiling (32x64x32, 4 warps, 2 stages) and four others.
+#   paper sizes; the default tiling (32x64x32, 4 warps, 2 stages, K loops unrolled) and
+#   others. Second run (after the first, rolled one measured 272 us fused against 185 us):
+#   prediction, unrolled 60-120 us per step.
 #   Floor, written before: the model's step is ~41 kernels, ~170 us (session 30's H200
 #   trace); the fused one is 9 Pallas + ~5 XLA kernels. Prediction: model 150-180 us per
 #   step, fused 50-80 us; differences from the model's step within 1e-3 (TF32 both).
@@ -18,7 +20,7 @@ CALL_S=${CALL_S:-400}
 START=$SECONDS
 left() { echo $((CALL_S - (SECONDS - START) - 10)); }
 run 200 python3 experiments/bench/fused_step_bench.py \
-  --blocks ${BLOCKS:-16x64x32w4s2,64x64x32w4s2,32x128x32w4s2,32x64x64w4s3} \
+  --blocks ${BLOCKS:-32x64x32w4s2u0,64x64x32w4s1u1,16x64x32w4s1u1,32x64x64w4s1u1,32x128x32w8s1u1} \
   --out $OUT/bench/fused_step.json
 L=$(left); [ $L -ge 90 ] && run $L python3 experiments/bench/planner_profile.py \
   --variants default,fused --calls 10 --out $OUT/bench/planner_profile

@@ -55,6 +55,11 @@ NUM_WARPS = 4
 """Warps per program."""
 NUM_STAGES = 2
 """Triton software-pipelining stages of the K loop."""
+UNROLL = True
+"""Unroll the K loops (row statistics and product) into straight-line code, so that the
+loads of later chunks are issued before the earlier chunks' arithmetic has finished. Rolled,
+every trip waited for its own loads: on an H100 each kernel took 18-50 us whatever its
+tiling, ~0.5 us per trip (session 44, experiments/bench/NOTES.md)."""
 
 
 class Prologue(enum.Enum):
@@ -139,6 +144,16 @@ def fused_dense_reference(segments: tuple[Segment, ...], inputs: tuple[Array, ..
     return out, h_new
 
 
+def _loop(trips: int, body, carry):
+    """``fori_loop(0, trips, body, carry)``, as a Python loop when ``UNROLL`` (Pallas'
+    Triton lowering has no partial unroll)."""
+    if not UNROLL:
+        return jax.lax.fori_loop(0, trips, body, carry)
+    for t in range(trips):
+        carry = body(t, carry)
+    return carry
+
+
 def _kernel(*refs, segments: tuple[Segment, ...], widths: tuple[int, ...], b: int, n: int,
             has_bias: bool, has_gru: bool) -> None:
     """One program: rows ``pid_m * BLOCK_M ...`` x columns ``pid_n * BLOCK_N ...`` of out.
@@ -174,7 +189,7 @@ def _kernel(*refs, segments: tuple[Segment, ...], widths: tuple[int, ...], b: in
             return s + jnp.sum(v, axis=1, keepdims=True), ss + jnp.sum(v * v, 1, keepdims=True)
 
         zero = jnp.zeros((bm, 1), jnp.float32)
-        s, ss = jax.lax.fori_loop(0, -(-width // bk), body, (zero, zero))
+        s, ss = _loop(-(-width // bk), body, (zero, zero))
         mean = s / width
         var = jnp.maximum(ss / width - mean * mean, 0.0)
         return mean, jax.lax.rsqrt(var + LN_EPS)
@@ -232,7 +247,7 @@ def _kernel(*refs, segments: tuple[Segment, ...], widths: tuple[int, ...], b: in
                           other=0.0)
             return acc + jnp.dot(a, wv, preferred_element_type=jnp.float32)
 
-        acc = jax.lax.fori_loop(0, -(-width // bk), body, acc)
+        acc = _loop(-(-width // bk), body, acc)
         k_base += width
     if has_bias:
         acc = acc + plt.load(bias_ref.at[cols], mask=col_ok, other=0.0)
