@@ -7,7 +7,8 @@ A chain of ``--steps`` sequential prior steps (with the reward head at each, as 
 rollout runs them) on ``--rows`` rows (521 = the paper's candidates per MPPI iteration, 500
 samples + 20 policy trajectories + the mean), at the paper's model sizes, jitted as one
 ``scan``; both forms from the same weights and noise. Prints and writes, per form, the
-microseconds per step (median of ``--repeats`` timed chains) and, for the fused form, its
+microseconds per step (median of ``--repeats`` timed chains; ``fused_xla`` is the fused
+step's arithmetic as XLA ops: its shared layers without the kernels) and, for the fused form, its
 largest difference from the model's step over the chain (weights perturbed by
 ``--perturb``) (h, x, reward; and the fraction of
 latent samples that differ) and the first step's.
@@ -114,14 +115,16 @@ def main() -> None:
         return im.ModelState(h=h, z=z, x=x), r
 
     default = _tiling_name()
-    forms = [("model", None), ("fused", default)]
+    forms = [("model", None), ("fused", default), ("fused_xla", None)]
     forms += [("fused", b) for b in a.blocks.split(",") if b and b != default]
     outs, rows = {}, []
     for name, tiling in forms:
         label = name if tiling is None or tiling == default else f"fused_{tiling}"
         if tiling is not None:
             _set_tiling(tiling)
-        fn = _chain(model_step if tiling is None else fused, a.steps)   # a new trace
+        # fused_xla: the fused arithmetic (shared layers, one product each) as XLA ops
+        fdm.DEFAULT_USE_PALLAS = False if name == "fused_xla" else None
+        fn = _chain(model_step if name == "model" else fused, a.steps)   # a new trace
         try:
             t0 = time.perf_counter()
             outs[label] = jax.block_until_ready(fn(y0, actions, noise))
@@ -133,6 +136,7 @@ def main() -> None:
         rows.append({"form": label, "tiling": tiling, "us_per_step": 1e6 * s / a.steps,
                      "compile_s": compile_s})
     _set_tiling(default)
+    fdm.DEFAULT_USE_PALLAS = None
     (yr, (rr, xr)), (yf, (rf, xf)) = outs["model"], outs["fused"]
     best = min((r for r in rows if "us_per_step" in r), key=lambda r: r["us_per_step"])
     diff = {"h_last": float(jnp.max(jnp.abs(yr.h - yf.h))),

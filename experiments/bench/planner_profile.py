@@ -9,9 +9,10 @@ neither full unrolls nor bf16 moved it (NOTES.md). Before building a fused model
 says whether the time is in the kernels themselves (few, long, poorly filled matrix products)
 or between them (many short kernels, launch gaps), and which kernels dominate.
 
-``--variants default,fused,keys_in_chain,after,bf16,bf16_after`` profiles the planner's options
-side by side (the step in fused kernels, step noise drawn inside the chain as before
-session 7, scoring after the rollout, bf16 matrix products), in one process.
+``--variants default,fused,fused_xla,keys_in_chain,after,bf16,bf16_after`` profiles the
+planner's options side by side (the step in fused kernels or its shared layers as XLA ops,
+step noise drawn inside the chain as before session 7, scoring after the rollout, bf16
+matrix products), in one process.
 
 Writes ``DIR/planner_profile.json`` (one entry per variant) and prints:
 
@@ -55,6 +56,7 @@ import jax
 from viploco import model as im
 from viploco.bench.common import check_choices, device_name
 from viploco.bench.planner_bench import control_step, default_planner_model
+from viploco.planning import fused_dense as fdm
 from viploco.planning.fused_model import fused_planner
 from viploco.planning.mppi import MatmulPrecision, MPPIConfig, PlannerModel, key_as_noise
 
@@ -206,6 +208,8 @@ class Variant:
 
     cfg: dict[str, Any]
     model: Callable[[], PlannerModel] | None = None
+    use_pallas: bool | None = None
+    """``viploco.planning.fused_dense.DEFAULT_USE_PALLAS`` while it is traced."""
 
 
 def fused_step_planner() -> PlannerModel:
@@ -217,6 +221,7 @@ def fused_step_planner() -> PlannerModel:
 VARIANTS = {
     "default": Variant({}),
     "fused": Variant({}, fused_step_planner),
+    "fused_xla": Variant({}, fused_step_planner, use_pallas=False),
     "keys_in_chain": Variant({}, keys_in_chain_planner),
     "after": Variant({"score_after_rollout": True}),
     "bf16": Variant({"matmul_precision": MatmulPrecision.BF16}),
@@ -325,8 +330,10 @@ def main() -> None:
         cfg = dataclasses.replace(MPPIConfig(), **v.cfg)
         # raw traces outside --out: a call stopped mid-trace archives --out as it stands
         tdir = tempfile.mkdtemp(prefix=f"planner_trace_{variant}_")
+        fdm.DEFAULT_USE_PALLAS = v.use_pallas
         results[variant] = profile(a.robot, a.robots, cfg, a.calls, tdir,
                                    None if v.model is None else v.model())
+        fdm.DEFAULT_USE_PALLAS = None
         # written after every variant: a call stopped at its limit keeps what finished
         with open(os.path.join(a.out, "planner_profile.json"), "w") as fh:
             json.dump(results, fh, indent=1)

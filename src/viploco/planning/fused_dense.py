@@ -55,11 +55,10 @@ NUM_WARPS = 4
 """Warps per program."""
 NUM_STAGES = 2
 """Triton software-pipelining stages of the K loop."""
-UNROLL = True
-"""Unroll the K loops (row statistics and product) into straight-line code, so that the
-loads of later chunks are issued before the earlier chunks' arithmetic has finished. Rolled,
-every trip waited for its own loads: on an H100 each kernel took 18-50 us whatever its
-tiling, ~0.5 us per trip (session 44, experiments/bench/NOTES.md)."""
+UNROLL = False
+"""Unroll the K loops into straight-line code (Python loops) instead of ``fori_loop``.
+Measured on an H100 (session 44, experiments/bench/NOTES.md): 383 against 375 us per model
+step rolled, and 51 s of compilation against 2: off."""
 
 
 class Prologue(enum.Enum):
