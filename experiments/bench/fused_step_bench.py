@@ -37,11 +37,14 @@ from viploco.planning import fused_dense as fdm
 from viploco.planning.fused_model import fused_step, pack
 
 
-def _chain(step, steps: int):
-    def run(y, actions, noise):
+def _chain(step):
+    """``step(weights, y, a, noise) -> (y', r)`` chained by a scan, jitted; the weights are
+    an argument, as in the planner (session 44's first three runs closed over them as
+    constants, and there the fused step's XLA form was as slow as its kernels)."""
+    def run(weights, y, actions, noise):
         def body(y, inp):
             a, g = inp
-            y1, r = step(y, a, g)
+            y1, r = step(weights, y, a, g)
             return y1, (r, y1.x)
 
         return jax.lax.scan(body, y, (actions, noise))
@@ -59,6 +62,9 @@ def _time(fn, args, repeats: int) -> float:
     return statistics.median(ts)
 
 
+_TILING = re.compile(r"(\d+)x(\d+)x(\d+)w(\d+)s(\d+)u([01])")
+
+
 def _tiling_name() -> str:
     return (f"{fdm.BLOCK_M}x{fdm.BLOCK_N}x{fdm.BLOCK_K}w{fdm.NUM_WARPS}"
             f"s{fdm.NUM_STAGES}u{int(fdm.UNROLL)}")
@@ -67,7 +73,7 @@ def _tiling_name() -> str:
 def _set_tiling(name: str) -> None:
     """Set viploco.planning.fused_dense's tiling constants from BMxBNxBKwWsSuU (U: 1 unrolled
     K loops, 0 rolled; read when a program is traced)."""
-    m = re.fullmatch(r"(\d+)x(\d+)x(\d+)w(\d+)s(\d+)u([01])", name)
+    m = _TILING.fullmatch(name)
     if m is None:
         raise SystemExit(f"--blocks: {name!r} is not BMxBNxBKwWARPSsSTAGESuUNROLL, e.g. "
                          "64x64x32w4s2u1")
@@ -76,7 +82,8 @@ def _set_tiling(name: str) -> None:
     fdm.UNROLL = bool(vals[5])
 
 
-def main() -> None:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Command-line options (``argv`` default: ``sys.argv[1:]``)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="go1")
     ap.add_argument("--rows", type=int, default=521)
@@ -89,7 +96,16 @@ def main() -> None:
                     help="comma-separated kernel tilings to time besides the default, each "
                          "BMxBNxBKwWARPSsSTAGESuUNROLL (e.g. 64x64x32w4s2u1)")
     ap.add_argument("--out", required=True)
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
+    for b in a.blocks.split(","):
+        if b and _TILING.fullmatch(b) is None:
+            ap.error(f"--blocks: {b!r} is not BMxBNxBKwWARPSsSTAGESuUNROLL, e.g. "
+                     "64x64x32w4s2u1")
+    return a
+
+
+def main() -> None:
+    a = parse_args()
     key = jax.random.PRNGKey(0)
     k_init, k_y, k_a, k_g = jax.random.split(key, 4)
     _, dims, params = fresh_model(a.robot, im.InternalModelConfig(), k_init)
@@ -107,14 +123,14 @@ def main() -> None:
         jax.random.split(k_g, a.steps))
     fw = pack(params)
 
-    def model_step(y, act, g):
-        return im.imagine_step_from_noise(params, y, act, g), im.reward(params, y, act).mean()
+    def model_step(p, y, act, g):
+        return im.imagine_step_from_noise(p, y, act, g), im.reward(p, y, act).mean()
 
-    def fused(y, act, g):
-        h, z, x, r = fused_step(fw, y.h, y.z, y.x, act, g)
+    def fused(w, y, act, g):
+        h, z, x, r = fused_step(w, y.h, y.z, y.x, act, g)
         return im.ModelState(h=h, z=z, x=x), r
 
-    default = _tiling_name()
+    default, saved_default = _tiling_name(), fdm.DEFAULT_USE_PALLAS
     forms = [("model", None), ("fused", default), ("fused_xla", None)]
     forms += [("fused", b) for b in a.blocks.split(",") if b and b != default]
     outs, rows = {}, []
@@ -122,21 +138,23 @@ def main() -> None:
         label = name if tiling is None or tiling == default else f"fused_{tiling}"
         if tiling is not None:
             _set_tiling(tiling)
-        # fused_xla: the fused arithmetic (shared layers, one product each) as XLA ops
+        # fused_xla: the fused arithmetic (shared layers, one product each) as XLA ops;
+        # the other fused forms: the Pallas kernel on a CUDA GPU
         fdm.DEFAULT_USE_PALLAS = False if name == "fused_xla" else None
-        fn = _chain(model_step if name == "model" else fused, a.steps)   # a new trace
+        fn = _chain(model_step if name == "model" else fused)   # a new trace
+        args = ((params if name == "model" else fw), y0, actions, noise)
         try:
             t0 = time.perf_counter()
-            outs[label] = jax.block_until_ready(fn(y0, actions, noise))
+            outs[label] = jax.block_until_ready(fn(*args))
             compile_s = time.perf_counter() - t0
-            s = _time(fn, (y0, actions, noise), a.repeats)
-        except Exception as e:  # a tiling Triton rejects: recorded, the others still run
+            s = _time(fn, args, a.repeats)
+        except Exception as e:  # noqa: BLE001 -- a tiling Triton rejects: recorded
             rows.append({"form": label, "tiling": tiling, "error": repr(e)[:300]})
             continue
         rows.append({"form": label, "tiling": tiling, "us_per_step": 1e6 * s / a.steps,
                      "compile_s": compile_s})
     _set_tiling(default)
-    fdm.DEFAULT_USE_PALLAS = None
+    fdm.DEFAULT_USE_PALLAS = saved_default
     (yr, (rr, xr)), (yf, (rf, xf)) = outs["model"], outs["fused"]
     best = min((r for r in rows if "us_per_step" in r), key=lambda r: r["us_per_step"])
     diff = {"h_last": float(jnp.max(jnp.abs(yr.h - yf.h))),

@@ -208,20 +208,21 @@ class Variant:
 
     cfg: dict[str, Any]
     model: Callable[[], PlannerModel] | None = None
-    use_pallas: bool | None = None
-    """``viploco.planning.fused_dense.DEFAULT_USE_PALLAS`` while it is traced."""
+    use_pallas: bool | None = False
+    """``viploco.planning.fused_dense.DEFAULT_USE_PALLAS`` while it is traced (None: the
+    Pallas kernel on a CUDA GPU)."""
 
 
 def fused_step_planner() -> PlannerModel:
-    """The internal model's PlannerModel with its step and reward in fused kernels
+    """The internal model's PlannerModel with its step and reward on shared layers
     (viploco.planning.fused_model): the same plans up to float rounding."""
     return fused_planner(default_planner_model())
 
 
 VARIANTS = {
     "default": Variant({}),
-    "fused": Variant({}, fused_step_planner),
-    "fused_xla": Variant({}, fused_step_planner, use_pallas=False),
+    "fused": Variant({}, fused_step_planner, use_pallas=None),
+    "fused_xla": Variant({}, fused_step_planner),
     "keys_in_chain": Variant({}, keys_in_chain_planner),
     "after": Variant({"score_after_rollout": True}),
     "bf16": Variant({"matmul_precision": MatmulPrecision.BF16}),
@@ -330,10 +331,12 @@ def main() -> None:
         cfg = dataclasses.replace(MPPIConfig(), **v.cfg)
         # raw traces outside --out: a call stopped mid-trace archives --out as it stands
         tdir = tempfile.mkdtemp(prefix=f"planner_trace_{variant}_")
-        fdm.DEFAULT_USE_PALLAS = v.use_pallas
-        results[variant] = profile(a.robot, a.robots, cfg, a.calls, tdir,
-                                   None if v.model is None else v.model())
-        fdm.DEFAULT_USE_PALLAS = None
+        saved, fdm.DEFAULT_USE_PALLAS = fdm.DEFAULT_USE_PALLAS, v.use_pallas
+        try:
+            results[variant] = profile(a.robot, a.robots, cfg, a.calls, tdir,
+                                       None if v.model is None else v.model())
+        finally:
+            fdm.DEFAULT_USE_PALLAS = saved
         # written after every variant: a call stopped at its limit keeps what finished
         with open(os.path.join(a.out, "planner_profile.json"), "w") as fh:
             json.dump(results, fh, indent=1)

@@ -25,9 +25,13 @@ transformed as it is loaded (:class:`Prologue`):
 An input can be a column window of a wider array (``offset``): the consumer reads its part
 of a fused producer's output in place, without a slicing copy.
 
-On a CUDA GPU it is one Pallas (Triton) kernel, a (row block, column block) grid with the K
-loop inside; elsewhere the same arithmetic as XLA ops (:func:`fused_dense_reference`),
-which tests compare against the kernel interpreted on the CPU. Matrix products use the
+The kernel is one Pallas (Triton) program per (row block, column block) with the K loop
+inside; :func:`fused_dense_reference` is the same arithmetic as XLA ops, which tests compare
+against the kernel interpreted on the CPU. **Status: the kernel is off by default**
+(``DEFAULT_USE_PALLAS``): measured on an H100 it was slower than XLA's own kernels, 17-88 us
+per launch where XLA's products of the same layers take 2-12 us, which was not yet
+explained (NOTES.md, session 44, lists the hypotheses). The XLA form is what the planner
+runs (viploco.planning.fused_model). Matrix products use the
 default precision (TF32 on an H100, as XLA's own). Not differentiable (the planner does not
 differentiate the model).
 """
@@ -314,7 +318,7 @@ def fused_dense(segments: tuple[Segment, ...], inputs: tuple[Array, ...], w: Arr
         ``LN_SILU`` (x, scale (width,), bias (width,)), ``GRU`` (parts (B, 3D), h (B, D),
         scale (3D,), bias (3D,)).
       w: (K, N), K the sum of the segments' widths. bias: (N,) or None.
-      use_pallas: None: the Pallas kernel when compiled for a CUDA GPU, XLA ops elsewhere;
+      use_pallas: None: ``DEFAULT_USE_PALLAS``'s choice (XLA ops unless it is changed);
         True: the kernel everywhere (interpreted off a GPU, for tests); False: XLA ops.
     Returns:
       out (B, N) float32, and h' (B, D) of the GRU segment (None without one).
@@ -346,9 +350,13 @@ def fused_dense(segments: tuple[Segment, ...], inputs: tuple[Array, ...], w: Arr
     return ref(inputs, w, bias)
 
 
-DEFAULT_USE_PALLAS: bool | None = None
-"""What ``fused_dense``'s None means, read when a program is traced: None (the kernel on a
-CUDA GPU, XLA ops elsewhere). Tests set it to True to run the kernel interpreted on the CPU."""
+DEFAULT_USE_PALLAS: bool | None = False
+"""What ``fused_dense``'s None means, read when a program is traced. False (default): XLA
+ops everywhere, because on an H100 the kernel was the slower (session 44: each launch took
+17-88 us, and a planner control step 23.2 ms against 9.5 ms with the model's own step;
+experiments/bench/NOTES.md). None: the kernel on a CUDA GPU, XLA ops elsewhere (to measure
+it: ``planner_profile.py --variants fused``). True: the kernel everywhere, interpreted off a
+GPU (tests)."""
 
 
 def _as_tuple(res: tuple[Array, Array | None], has_gru: bool) -> tuple[Array, ...]:

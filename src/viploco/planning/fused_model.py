@@ -1,26 +1,31 @@
-"""The internal model's planner step in few, fused kernels (viploco.planning.fused_dense).
+"""The internal model's planner step with shared layers (viploco.planning.fused_dense).
 
-Why: one planner control step is a chain of 72 sequential model steps (experiments/bench/
-NOTES.md, session 44), and XLA runs each as ~41 small kernels on ~521 rows (an H200 trace of
-session 30: 9.3 ms of kernels per control step, median 2.1 us). The time is the kernels'
-count, not their work: bf16 products, CUDA graphs and full unrolls moved it by a few
-percent at most. This module computes the same step (prior step y -> y' and the reward
-head's mean at y) in 9 :func:`~viploco.planning.fused_dense.fused_dense` kernels plus a few
-XLA ones: every LayerNorm + SiLU is done by the next layer's kernel as it loads its input,
-the GRU gates by the kernel of the layers that read h', and layers that read the same inputs
-share one kernel (the GRU's input layer with the reward head's first layer; the prior's
-first layer with the rigid-body net's).
+Why: one planner control step is a chain of 64 sequential model steps, and XLA runs each as
+~40 small kernels on ~521 rows (an H200 trace of session 30: 9.3 ms of kernels per control
+step, median 2.1 us). The time is the kernels' count, not their work: bf16 products, CUDA
+graphs and full unrolls moved it by a few percent at most. This module computes the same
+step (prior step y -> y' and the reward head's mean at y) as 8
+:func:`~viploco.planning.fused_dense.fused_dense` layers plus a few elementwise ops: layers
+that read the same inputs share one product (the GRU's input layer with the reward head's
+first layer; the prior's first layer with the rigid-body net's), and each layer's input
+normalisation (LayerNorm + SiLU, the GRU gates) belongs to the layer that reads it, so that
+the Pallas form can do it while loading.
+
+Measured (session 44, experiments/bench/NOTES.md): with ``fused_dense``'s XLA form (its
+default), one control step at the paper's settings took 9.74 against 9.98 ms on an H200
+(-2.4 %, one call; 2,726 against 2,906 kernels); with its Pallas kernel, 23.2 against 9.5 ms
+on an H100. Neither is the default planner model:
+:func:`viploco.planning.model_adapter.internal_model_planner` stays the model's own step.
 
 What: :func:`pack` rearranges :class:`viploco.model.InternalModelParams` into
 :class:`FusedWeights` once per plan (``PlannerModel.prepare``), and :func:`fused_planner`
 is the :class:`~viploco.planning.mppi.PlannerModel` whose step and reward run on them
 (``step_reward``); value, policy and step noise are the model's own
 (viploco.planning.model_adapter). Under ``vmap`` (the planner's candidates and latent
-samples) a ``custom_vmap`` rule hands the whole batch to the kernels.
+samples) a ``custom_vmap`` rule hands the whole batch to each layer at once.
 
 The numbers equal the model's step up to float rounding (the sums run in another order;
-tests/planning/test_fused_model.py). Off a CUDA GPU the kernels are XLA ops of the same
-arithmetic (``fused_dense``'s reference form).
+tests/planning/test_fused_model.py).
 """
 
 from __future__ import annotations

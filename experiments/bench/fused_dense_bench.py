@@ -1,0 +1,130 @@
+"""One fused dense layer alone: the Pallas kernel against XLA, per prologue.
+
+    python experiments/bench/fused_dense_bench.py [--rows 521] [--width 512] [--repeats 5]
+        --out FILE.json
+
+Why: in session 44 every launch of the fused kernel (viploco.planning.fused_dense) took
+17-88 us on an H100 inside the planner, whatever its tiling, where XLA's product of the same
+layer takes 2-12 us. This isolates one layer, ``rows x width -> width`` (the planner's
+candidate rows, the model's hidden size), applied ``--chain`` times in sequence (a
+``fori_loop``, each output the next input) so that the device time per application is
+measured without launch gaps, for each form:
+
+* ``xla_raw``: ``x @ W`` (XLA, the floor of the product alone);
+* ``xla_ln``: ``silu(LayerNorm(x)) @ W`` (XLA: reduction, elementwise, product);
+* ``kernel_raw`` / ``kernel_ln``: ``fused_dense`` with the RAW / LN_SILU prologue (Pallas);
+* ``kernel_ln_n1``: the LN_SILU kernel with a 1-column output (the reward mean's layer),
+  whose time is all overhead.
+
+If ``kernel_raw`` is already far above ``xla_raw``, the kernel's loads or product are slow
+(not its LayerNorm); if ``kernel_ln_n1`` is close to ``kernel_ln``, the time does not scale
+with the work at all. Needs a CUDA GPU for the kernel forms (on a CPU they run interpreted:
+correct, not timed meaningfully).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+
+import jax
+import jax.numpy as jnp
+
+from viploco.bench.common import device_name
+from viploco.planning import fused_dense as fdm
+from viploco.planning.fused_dense import Prologue, Segment, fused_dense
+
+
+def _ln_silu(x, scale, bias):
+    mean = jnp.mean(x, -1, keepdims=True)
+    var = jnp.maximum(jnp.mean(x * x, -1, keepdims=True) - mean * mean, 0.0)
+    return jax.nn.silu((x - mean) * jax.lax.rsqrt(var + fdm.LN_EPS) * scale + bias)
+
+
+def _forms(width: int):
+    raw, ln = (Segment(Prologue.RAW, width),), (Segment(Prologue.LN_SILU, width),)
+
+    def kernel(segments, with_ln):
+        def f(x, w, scale, bias):
+            inputs = (x, scale, bias) if with_ln else (x,)
+            return fused_dense(segments, inputs, w, use_pallas=True)[0]
+        return f
+
+    kln = kernel(ln, True)
+    return {
+        "xla_raw": lambda x, w, s, b: x @ w,
+        "xla_ln": lambda x, w, s, b: _ln_silu(x, s, b) @ w,
+        "kernel_raw": kernel(raw, False),
+        "kernel_ln": kln,
+        # 1 output column, broadcast back to the width so the chain keeps its shape
+        "kernel_ln_n1": lambda x, w, s, b: x + kln(x, w[:, :1], s, b),
+    }
+
+
+def _time(fn, args, repeats: int) -> float:
+    jax.block_until_ready(fn(*args))
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Command-line options (``argv`` default: ``sys.argv[1:]``)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rows", type=int, default=521)
+    ap.add_argument("--width", type=int, default=512)
+    ap.add_argument("--chain", type=int, default=64)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--out", required=True)
+    return ap.parse_args(argv)
+
+
+def main() -> None:
+    a = parse_args()
+    k = jax.random.split(jax.random.PRNGKey(0), 4)
+    x = jax.random.normal(k[0], (a.rows, a.width))
+    w = jax.random.normal(k[1], (a.width, a.width)) / a.width ** 0.5
+    scale = 1.0 + 0.1 * jax.random.normal(k[2], (a.width,))
+    bias = 0.1 * jax.random.normal(k[3], (a.width,))
+    rows = []
+    for name, layer in _forms(a.width).items():
+        def chain(x, w, s, b, layer=layer):
+            return jax.lax.fori_loop(0, a.chain, lambda i, v: jnp.tanh(layer(v, w, s, b)), x)
+
+        fn = jax.jit(chain)
+        try:
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(x, w, scale, bias))
+            compile_s = time.perf_counter() - t0
+            sec = _time(fn, (x, w, scale, bias), a.repeats)
+        except Exception as e:  # noqa: BLE001 -- a form that does not compile: recorded
+            rows.append({"form": name, "error": repr(e)[:300]})
+            continue
+        rows.append({"form": name, "us_per_layer": 1e6 * sec / a.chain,
+                     "compile_s": compile_s})
+    result = {"meta": {"device": device_name(), "jax": jax.__version__, "rows": a.rows,
+                       "width": a.width, "chain": a.chain, "repeats": a.repeats,
+                       "tiling": [fdm.BLOCK_M, fdm.BLOCK_N, fdm.BLOCK_K, fdm.NUM_WARPS,
+                                  fdm.NUM_STAGES],
+                       "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")}, "rows": rows}
+    print(f"one dense layer, {device_name()}, {a.rows} x {a.width} -> {a.width}, "
+          f"{a.chain} in sequence (each + tanh)")
+    for r in rows:
+        if "error" in r:
+            print(f"  {r['form']:14s} error: {r['error']}")
+        else:
+            print(f"  {r['form']:14s} {r['us_per_layer']:8.1f} us  (compile "
+                  f"{r['compile_s']:.1f} s)")
+    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
+    with open(a.out, "w") as fh:
+        json.dump(result, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
