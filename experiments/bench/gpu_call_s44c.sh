@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # GPU call C of session 44: Cassie's env row, the SPD kernel (default) against MJX's solves,
 # one process each (session 43 left it unmeasured). Go1 on an H100 in call A: 588.5k against
-# 491.1k (+19.8 %). Cassie's systems are larger (n = 16 + 6 floating-base dofs + ... per env,
-# padded to 32 like Go1's 18). Prediction: +10 to +25 %.
+# 491.1k (+19.8 %). Prediction: +10 to +25 %. Measured (H200): 518.6k against 444.5k,
+# +16.7 %.
 # Run as: CALL_S=200 timeout 210 bash experiments/bench/gpu_call_s44c.sh 2>&1 | tee $OUT/log.txt
 #   (carry .whl). Comes back as $OUT/results.tar.
 set -u
