@@ -72,12 +72,16 @@ Latency
 One control step at the paper's settings is ~224 GFLOP (XLA's cost analysis,
 ``experiments/bench/planner_flops.py``): 24,224 candidate model steps (prior step, reward
 head, constraint check; 9.2 MFLOP each at the paper's model sizes) plus 160 actor steps, in a
-chain of 64 sequential model steps (H policy, N · H iterations, H final mean). Measured on an
-H100 (2026-12-12): 10.3 ms for one robot, i.e. ~22 TFLOP/s sustained, against ~120 TFLOP/s
+chain of 64 sequential model steps (H policy, N · H iterations, H final mean; until session
+44 the mean policy trajectory had its own scan, 72). Measured on an H100 (2026-12-12):
+10.3 ms for one robot, i.e. ~22 TFLOP/s sustained, against ~120 TFLOP/s
 for 1024 robots in one call (1.86 s; JAX's float32 default on that card is TF32 tensor
 cores). So one robot is bound by how poorly the ~521-row matrix products of each sequential
 step fill the GPU, not by the FLOPs themselves; 1024 robots by tensor-core throughput and the
-memory traffic of 0.5 M candidate states. Measures (all leave the plan the same unless noted):
+memory traffic of 0.5 M candidate states. Session 44: 9.5-11.5 ms on H100s (the same code on
+two machines; 9.0-9.2 ms of it kernels, ~2,900 of them, median 2.2 us) and 10.0 ms on an
+H200, against the issue's goal of 2 ms (not met; experiments/bench/NOTES.md). Measures (all
+leave the plan the same unless noted):
 
 * **Full unrolls** (off by default). ``unroll_horizon`` unrolls the H-step scans of the
   candidate and policy rollouts, ``unroll_iterations`` the scan over the N iterations: one
@@ -92,20 +96,29 @@ memory traffic of 0.5 M candidate states. Measures (all leave the plan the same 
   results are the same as scoring them separately.
 * **bf16 matrix products** (``matmul_precision``, default: the backend's). bfloat16 inputs
   with float32 accumulation doubles the H100's tensor-core rate over TF32 and changes the
-  numbers (``experiments/bench/planner_precision_check.py`` compares the plans). Not yet
-  measured on a GPU (experiments/bench/NOTES.md).
+  numbers (``experiments/bench/planner_precision_check.py`` compares the plans). H200
+  (session 5): 9.98 ms, a few percent at most below the default.
 * **Step noise drawn ahead** (always on). The step keys are common to all candidates, so
   the planner draws every model step's randomness (``PlannerModel.step_noise``: the Gumbel
   noise of the latent sample) for the whole call before any rollout: one batched
   random-number kernel instead of a few inside each of the 64 sequential steps. The same
   samples as drawing them in the step. CPU kernel census (go1, paper sizes): 7,754 → 6,283
-  kernels per control step (on CPU threefry is a small loop of its own). Not yet measured on
-  a GPU (``planner_profile.py --variants default,keys_in_chain``).
+  kernels per control step (on CPU threefry is a small loop of its own). Not measured on a
+  GPU against the noise drawn in the chain (``planner_profile.py --variants
+  default,keys_in_chain``).
 * **Scoring after the rollout** (``score_after_rollout``, off by default). The reward head
   (about a quarter of a candidate step's FLOPs) and the constraint check leave the
   sequential chain: they run once on the H stacked states (H times larger, better-filled
   products, fewer kernels per sequential step), at the price of keeping the H states.
-  Returns equal the sequential ones up to float rounding. Not yet measured on a GPU.
+  Returns equal the sequential ones up to float rounding. H200 (session 5), with bf16
+  products: 8.85 against 9.98 ms with bf16 alone (×0.887).
+* **Policy trajectories in one scan** (always on). The mean trajectory and the sampled ones
+  share one H-step scan (its action selected per trajectory), not two in sequence: the same
+  actions, 8 sequential model steps fewer. Kernels per control step 3,238 → 2,906.
+* **A model step on shared layers** (``PlannerModel.prepare`` / ``step_reward``;
+  viploco.planning.fused_model, not the default model). Layers that read the same inputs
+  share one product. H200 (session 44): 9.74 against 9.98 ms; with its Pallas kernels
+  (viploco.planning.fused_dense, off) 18-23 ms on an H100: slower.
 """
 
 from __future__ import annotations
