@@ -52,7 +52,9 @@ the two together have not been on a card."""
 GATHER = True
 """The env's kernel reads H and g in place (:func:`_gather_kernel`) instead of the padded,
 symmetrised copy XLA writes for :func:`_tiled_kernel`: 22.8 against 50.8 us per solve at
-1 x 1 (session 43, H100), more than the copy's bytes alone predicted (5-12 us)."""
+1 x 1 (session 43, H100), more than the copy's bytes alone predicted (5-12 us). In the env
+(session 44, H100, Go1 mixed terrain, 4,096 envs): 588.5k control steps/s against 491.1k
+with MJX's solves, and a training iteration 0.368 against 0.418 s."""
 
 
 def _solve_lanes(load_h, load_g, n: int) -> list[jax.Array]:
