@@ -27,13 +27,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import time
 
 import jax
 import jax.numpy as jnp
 
-from viploco.bench.common import device_name
+from viploco.bench.common import device_name, time_call
 from viploco.planning import fused_dense as fdm
 from viploco.planning.fused_dense import Prologue, Segment, fused_dense
 
@@ -64,16 +63,6 @@ def _forms(width: int):
     }
 
 
-def _time(fn, args, repeats: int) -> float:
-    jax.block_until_ready(fn(*args))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
-
-
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """Command-line options (``argv`` default: ``sys.argv[1:]``)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -99,10 +88,7 @@ def main() -> None:
 
         fn = jax.jit(chain)
         try:
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn(x, w, scale, bias))
-            compile_s = time.perf_counter() - t0
-            sec = _time(fn, (x, w, scale, bias), a.repeats)
+            compile_s, sec = time_call(lambda fn=fn: fn(x, w, scale, bias), a.repeats)
         except Exception as e:  # noqa: BLE001 -- a form that does not compile: recorded
             rows.append({"form": name, "error": repr(e)[:300]})
             continue

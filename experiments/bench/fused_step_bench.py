@@ -24,14 +24,13 @@ import dataclasses
 import json
 import os
 import re
-import statistics
 import time
 
 import jax
 import jax.numpy as jnp
 
 from viploco import model as im
-from viploco.bench.common import device_name
+from viploco.bench.common import device_name, time_call
 from viploco.bench.planner_bench import fresh_model
 from viploco.planning import fused_dense as fdm
 from viploco.planning.fused_model import fused_step, pack
@@ -50,16 +49,6 @@ def _chain(step):
         return jax.lax.scan(body, y, (actions, noise))
 
     return jax.jit(run)
-
-
-def _time(fn, args, repeats: int) -> float:
-    jax.block_until_ready(fn(*args))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
 
 
 _TILING = re.compile(r"(\d+)x(\d+)x(\d+)w(\d+)s(\d+)u([01])")
@@ -144,10 +133,8 @@ def main() -> None:
         fn = _chain(model_step if name == "model" else fused)   # a new trace
         args = ((params if name == "model" else fw), y0, actions, noise)
         try:
-            t0 = time.perf_counter()
-            outs[label] = jax.block_until_ready(fn(*args))
-            compile_s = time.perf_counter() - t0
-            s = _time(fn, args, a.repeats)
+            compile_s, s = time_call(lambda fn=fn, args=args: fn(*args), a.repeats)
+            outs[label] = fn(*args)
         except Exception as e:  # noqa: BLE001 -- a tiling Triton rejects: recorded
             rows.append({"form": label, "tiling": tiling, "error": repr(e)[:300]})
             continue
