@@ -97,7 +97,7 @@ leave the plan the same unless noted):
 * **bf16 matrix products** (``matmul_precision``, default: the backend's). bfloat16 inputs
   with float32 accumulation doubles the H100's tensor-core rate over TF32 and changes the
   numbers (``experiments/bench/planner_precision_check.py`` compares the plans). H200
-  (session 5): 9.98 ms, a few percent at most below the default.
+  (session 5): 9.98 ms; the default did not run in that call (H100, another day: 10.3 ms).
 * **Step noise drawn ahead** (always on). The step keys are common to all candidates, so
   the planner draws every model step's randomness (``PlannerModel.step_noise``: the Gumbel
   noise of the latent sample) for the whole call before any rollout: one batched
@@ -186,7 +186,9 @@ class PlannerModel:
     prepare: Callable[[Params], Params] | None = None
     """``prepare(params) -> params``: applied once at the start of every :func:`plan` call,
     outside the rollouts; the other callables receive its result (e.g. weights rearranged
-    for fused kernels, viploco.planning.fused_model). None: the params as given."""
+    for fused kernels, viploco.planning.fused_model). None: the params as given. Code that
+    calls the pieces (:func:`evaluate`, :func:`policy_rollouts`) itself passes prepared
+    params."""
     step_reward: Callable[[Params, ModelState, jax.Array, Any],
                           tuple[ModelState, jax.Array]] | None = None
     """``step_reward(params, y, action, noise) -> (y_next, reward(y, action))``: ``step`` and
