@@ -14,7 +14,11 @@ measured without launch gaps, for each form:
 * ``xla_ln``: ``silu(LayerNorm(x)) @ W`` (XLA: reduction, elementwise, product);
 * ``kernel_raw`` / ``kernel_ln``: ``fused_dense`` with the RAW / LN_SILU prologue (Pallas);
 * ``kernel_ln_n1``: the LN_SILU kernel with a 1-column output (the reward mean's layer),
-  whose time is all overhead.
+  whose time is all overhead;
+* ``pallas_matmul``: a plain Pallas matmul in the documented block form (BlockSpecs of
+  ``(BLOCK_M, K)`` and ``(K, BLOCK_N)``, slices of them in the K loop; rows padded to a
+  multiple of ``BLOCK_M``), the reference for what Triton makes of a product at this size
+  without ``fused_dense``'s gathered loads and masks.
 
 If ``kernel_raw`` is already far above ``xla_raw``, the kernel's loads or product are slow
 (not its LayerNorm); if ``kernel_ln_n1`` is close to ``kernel_ln``, the time does not scale
@@ -53,6 +57,39 @@ def _forms(width: int):
         return f
 
     kln = kernel(ln, True)
+
+    def pallas_matmul(x, w, s, b):
+        del s, b
+        from jax.experimental import pallas as pl
+        from jax.experimental.pallas import triton as plt
+
+        bm, bn, bk = fdm.BLOCK_M, fdm.BLOCK_N, fdm.BLOCK_K
+        rows, kdim = x.shape
+        n = w.shape[1]
+        padded = -(-rows // bm) * bm
+        xp = jnp.pad(x, ((0, padded - rows), (0, 0)))
+
+        def body(x_ref, w_ref, o_ref):
+            def step(t, acc):
+                xa = x_ref[:, pl.ds(t * bk, bk)]
+                wb = w_ref[pl.ds(t * bk, bk), :]
+                return acc + jnp.dot(xa, wb, preferred_element_type=jnp.float32)
+
+            o_ref[...] = jax.lax.fori_loop(0, kdim // bk, step,
+                                           jnp.zeros((bm, bn), jnp.float32))
+
+        out = pl.pallas_call(
+            body, out_shape=jax.ShapeDtypeStruct((padded, n), jnp.float32),
+            grid=(padded // bm, n // bn),
+            in_specs=[pl.BlockSpec((bm, kdim), lambda i, j: (i, 0)),
+                      pl.BlockSpec((kdim, bn), lambda i, j: (0, j))],
+            out_specs=pl.BlockSpec((bm, bn), lambda i, j: (i, j)),
+            interpret=jax.default_backend() != "gpu",
+            compiler_params=plt.CompilerParams(num_warps=fdm.NUM_WARPS,
+                                               num_stages=fdm.NUM_STAGES),
+        )(xp, w)
+        return out[:rows]
+
     return {
         "xla_raw": lambda x, w, s, b: x @ w,
         "xla_ln": lambda x, w, s, b: _ln_silu(x, s, b) @ w,
@@ -60,6 +97,7 @@ def _forms(width: int):
         "kernel_ln": kln,
         # 1 output column, broadcast back to the width so the chain keeps its shape
         "kernel_ln_n1": lambda x, w, s, b: x + kln(x, w[:, :1], s, b),
+        "pallas_matmul": pallas_matmul,
     }
 
 

@@ -6,7 +6,9 @@
 #   planner (H100): 17-88 us per kernel launch, ~20 us for a 512 -> 512 LN layer, ~18 us for
 #   a 1-column output. Prediction: xla_raw 3-6 us, xla_ln 8-12 us; kernel_ln 15-25 us and
 #   kernel_ln_n1 within 30 % of it (the time does not scale with the work); kernel_raw
-#   tells whether the loads and the product or the LayerNorm's extra pass cost it.
+#   tells whether the loads and the product or the LayerNorm's extra pass cost it, and
+#   pallas_matmul (the documented BlockSpec form) whether the gathered, masked loads do:
+#   prediction 4-8 us.
 # (2) fused_step_bench.py (weights now jit arguments; session 44 closed over them as
 #   constants and its XLA form of the fused step was as slow as the kernels, 267 against
 #   171 us): prediction model 165-185 us, fused_xla within -10 to +3 % of it, fused
