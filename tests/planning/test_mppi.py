@@ -596,3 +596,27 @@ def test_matmul_precision_reaches_every_product_of_the_plan():
     assert MPPIConfig(matmul_precision="f32").matmul_precision is MatmulPrecision.F32
     with pytest.raises(ValueError, match="matmul_precision"):
         MPPIConfig(matmul_precision="fp8")
+
+
+@pytest.mark.parametrize("include_mean", [True, False])
+def test_policy_rollouts_in_one_scan_equal_one_rollout_per_trajectory(include_mean):
+    """The warm start runs every policy trajectory in one scan; each equals a closed-loop
+    rollout of that trajectory alone (the mean policy for the first when
+    ``include_policy_mean``, the sampled policy with its own keys otherwise)."""
+    cfg = dataclasses.replace(CFG, policy_samples=3, include_policy_mean=include_mean)
+    limits, key = _limits(act=0.4), jax.random.PRNGKey(5)
+    noise = draw_step_noise(PARAMS, jax.random.PRNGKey(6), NOISY_DRAWN, (cfg.horizon,))
+    acts = policy_rollouts(PARAMS, Y0, noise, key, NOISY_DRAWN, limits, cfg)
+    keys = jax.random.split(key, cfg.policy_samples * cfg.horizon).reshape(
+        cfg.policy_samples, cfg.horizon, -1)
+    for i in range(cfg.policy_samples):
+        y = Y0
+        for t in range(cfg.horizon):
+            if include_mean and i == 0:
+                a = NOISY_DRAWN.policy_mean(PARAMS, y)
+            else:
+                a = NOISY_DRAWN.policy(PARAMS, y, keys[i, t])
+            a = jnp.clip(a, -0.4, 0.4)
+            np.testing.assert_array_equal(acts[i, t], a)
+            y = NOISY_DRAWN.step(PARAMS, y, a, noise[t])
+    assert float(jnp.std(acts[:, 1])) > 0.0          # the trajectories differ

@@ -113,8 +113,10 @@ leave the plan the same unless noted):
   Returns equal the sequential ones up to float rounding. H200 (session 5), with bf16
   products: 8.85 against 9.98 ms with bf16 alone (×0.887).
 * **Policy trajectories in one scan** (always on). The mean trajectory and the sampled ones
-  share one H-step scan (its action selected per trajectory), not two in sequence: the same
-  actions, 8 sequential model steps fewer. Kernels per control step 3,238 → 2,906.
+  share one H-step scan (its action selected per trajectory), not two in sequence: 8
+  sequential model steps fewer; kernels per control step 3,238 → 2,906. The sampled
+  trajectories' actions are the same to the bit; the mean one's differ by float rounding
+  (its products are batched with the others now: ≤ 3e-6 on the CPU, session 44).
 * **A model step on shared layers** (``PlannerModel.prepare`` / ``step_reward``;
   viploco.planning.fused_model, not the default model). Layers that read the same inputs
   share one product. H200 (session 44): 9.74 against 9.98 ms; with its Pallas kernels
