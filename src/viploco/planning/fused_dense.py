@@ -4,7 +4,7 @@ Why: the planner's model step is a chain of small dense layers (``Dense -> Layer
 SiLU`` on ~521 rows, viploco.model.networks). XLA gives each layer three kernels: the matrix
 product, a reduction for the LayerNorm's row statistics, and an elementwise pass that
 normalises and activates, each 2-12 us on an H100 (session 30's trace: ~41 kernels per
-model step, 72 sequential steps per control step; experiments/bench/NOTES.md). Here a
+model step; experiments/bench/NOTES.md). Here a
 layer's consumer does its producer's normalisation while it loads its input: one kernel per
 layer instead of three.
 
@@ -28,12 +28,12 @@ of a fused producer's output in place, without a slicing copy.
 The kernel is one Pallas (Triton) program per (row block, column block) with the K loop
 inside; :func:`fused_dense_reference` is the same arithmetic as XLA ops, which tests compare
 against the kernel interpreted on the CPU. **Status: the kernel is off by default**
-(``DEFAULT_USE_PALLAS``): measured on an H100 it was slower than XLA's own kernels, 17-88 us
-per launch where XLA's products of the same layers take 2-12 us, which was not yet
-explained (NOTES.md, session 44, lists the hypotheses). The XLA form is what the planner
-runs (viploco.planning.fused_model). Matrix products use the
-default precision (TF32 on an H100, as XLA's own). Not differentiable (the planner does not
-differentiate the model).
+(``DEFAULT_USE_PALLAS``): measured on an H100 it was slower than XLA's own kernels, 17-50 us
+per launch (17-88 with the K loops unrolled) where XLA's products of the same layers take
+2-12 us, which is not yet explained (NOTES.md, session 44, lists the hypotheses); so
+viploco.planning.fused_model's step runs the XLA form unless the kernel is turned on. Matrix
+products use the default precision (TF32 on an H100, as XLA's own). Not differentiable (the
+planner does not differentiate the model).
 """
 
 from __future__ import annotations
@@ -45,6 +45,8 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from viploco.model.latent import symlog
+
 Array = jax.Array
 
 LN_EPS = 1e-6
@@ -54,7 +56,7 @@ BLOCK_M = 32
 BLOCK_N = 64
 """Output columns per program."""
 BLOCK_K = 32
-"""K chunk per loop trip (also the categorical latent's 32 classes)."""
+"""K chunk per loop trip."""
 NUM_WARPS = 4
 """Warps per program."""
 NUM_STAGES = 2
@@ -87,10 +89,6 @@ class Segment:
     offset: int = 0
 
 
-def _symlog(x: Array) -> Array:
-    return jnp.sign(x) * jnp.log1p(jnp.abs(x))
-
-
 def _ln(x: Array, scale: Array, bias: Array) -> Array:
     mean = jnp.mean(x, -1, keepdims=True)
     var = jnp.maximum(jnp.mean(x * x, -1, keepdims=True) - mean * mean, 0.0)
@@ -114,7 +112,7 @@ def _segment_input(seg: Segment, arrays: tuple[Array, ...]) -> Array:
     if seg.prologue is Prologue.RAW:
         return x
     if seg.prologue is Prologue.SYMLOG:
-        return jnp.where(arrays[1] > 0.5, _symlog(x), 0.0)
+        return jnp.where(arrays[1] > 0.5, symlog(x), 0.0)
     return jax.nn.silu(_ln(x, arrays[1], arrays[2]))
 
 
@@ -237,7 +235,7 @@ def _kernel(*refs, segments: tuple[Segment, ...], widths: tuple[int, ...], b: in
                 return v
             if seg.prologue is Prologue.SYMLOG:
                 keep = vec(arrs[1], k0, width)
-                return jnp.where(ok & (keep > 0.5), _symlog(v), 0.0)
+                return jnp.where(ok & (keep > 0.5), symlog(v), 0.0)
             m, r = stats
             y = (v - m) * r * vec(arrs[1], k0, width) + vec(arrs[2], k0, width)
             return jnp.where(ok, jax.nn.silu(y), 0.0)
@@ -328,22 +326,18 @@ def fused_dense(segments: tuple[Segment, ...], inputs: tuple[Array, ...], w: Arr
     if use_pallas is None:
         use_pallas = DEFAULT_USE_PALLAS
     if use_pallas is None:
-        pallas = functools.partial(_fused_dense_pallas, segments)
         has_gru = any(s.prologue is Prologue.GRU for s in segments)
 
-        def pick(inputs, w, bias):
-            def gpu(*a):
-                return _as_tuple(pallas(a[:-2], a[-2], a[-1]), has_gru)
+        def gpu(*a):
+            return _as_tuple(_fused_dense_pallas(segments, a[:-2], a[-2], a[-1]), has_gru)
 
-            def cpu(*a):
-                return _as_tuple(ref(a[:-2], a[-2], a[-1]), has_gru)
-
-            res = jax.lax.platform_dependent(*inputs, w, bias, cuda=gpu, default=cpu)
-            return res[0], (res[1] if has_gru else None)
+        def cpu(*a):
+            return _as_tuple(ref(a[:-2], a[-2], a[-1]), has_gru)
 
         if bias is None:
             bias = jnp.zeros((w.shape[1],), w.dtype)
-        return pick(inputs, w, bias)
+        res = jax.lax.platform_dependent(*inputs, w, bias, cuda=gpu, default=cpu)
+        return res[0], (res[1] if has_gru else None)
     if use_pallas:
         return _fused_dense_pallas(segments, inputs, w, bias,
                                    interpret=jax.default_backend() != "gpu")
@@ -353,7 +347,7 @@ def fused_dense(segments: tuple[Segment, ...], inputs: tuple[Array, ...], w: Arr
 DEFAULT_USE_PALLAS: bool | None = False
 """What ``fused_dense``'s None means, read when a program is traced. False (default): XLA
 ops everywhere, because on an H100 the kernel was the slower (session 44: each launch took
-17-88 us, and a planner control step 23.2 ms against 9.5 ms with the model's own step;
+17-50 us, and a planner control step 18.2 ms against 11.5 ms with the model's own step;
 experiments/bench/NOTES.md). None: the kernel on a CUDA GPU, XLA ops elsewhere (to measure
 it: ``planner_profile.py --variants fused``). True: the kernel everywhere, interpreted off a
 GPU (tests)."""

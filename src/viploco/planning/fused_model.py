@@ -13,8 +13,8 @@ the Pallas form can do it while loading.
 
 Measured (session 44, experiments/bench/NOTES.md): with ``fused_dense``'s XLA form (its
 default), one control step at the paper's settings took 9.74 against 9.98 ms on an H200
-(-2.4 %, one call; 2,726 against 2,906 kernels); with its Pallas kernel, 23.2 against 9.5 ms
-on an H100. Neither is the default planner model:
+(-2.4 %, one call; 2,726 against 2,906 kernels); with its Pallas kernel, 18.2 against 11.5
+ms on an H100. Neither is the default planner model:
 :func:`viploco.planning.model_adapter.internal_model_planner` stays the model's own step.
 
 What: :func:`pack` rearranges :class:`viploco.model.InternalModelParams` into
