@@ -18,7 +18,10 @@ measured without launch gaps, for each form:
 * ``pallas_matmul``: a plain Pallas matmul in the documented block form (BlockSpecs of
   ``(BLOCK_M, K)`` and ``(K, BLOCK_N)``, slices of them in the K loop; rows padded to a
   multiple of ``BLOCK_M``), the reference for what Triton makes of a product at this size
-  without ``fused_dense``'s gathered loads and masks.
+  without ``fused_dense``'s gathered loads and masks;
+* ``pallas_ln_matmul``: the same block form with the LN_SILU prologue (row statistics in a
+  first K loop, each chunk normalised before its product): if it is as fast as
+  ``pallas_matmul``, the prologue is not what slows ``fused_dense``.
 
 If ``kernel_raw`` is already far above ``xla_raw``, the kernel's loads or product are slow
 (not its LayerNorm); if ``kernel_ln_n1`` is close to ``kernel_ln``, the time does not scale
@@ -58,8 +61,7 @@ def _forms(width: int):
 
     kln = kernel(ln, True)
 
-    def pallas_matmul(x, w, s, b):
-        del s, b
+    def block_matmul(x, w, s, b, with_ln):
         from jax.experimental import pallas as pl
         from jax.experimental.pallas import triton as plt
 
@@ -69,25 +71,42 @@ def _forms(width: int):
         padded = -(-rows // bm) * bm
         xp = jnp.pad(x, ((0, padded - rows), (0, 0)))
 
-        def body(x_ref, w_ref, o_ref):
+        def body(x_ref, w_ref, s_ref, b_ref, o_ref):
+            trips = kdim // bk
+            if with_ln:
+                def stats(t, c):
+                    v = x_ref[:, pl.ds(t * bk, bk)]
+                    return (c[0] + jnp.sum(v, 1, keepdims=True),
+                            c[1] + jnp.sum(v * v, 1, keepdims=True))
+
+                zero = jnp.zeros((bm, 1), jnp.float32)
+                s1, s2 = jax.lax.fori_loop(0, trips, stats, (zero, zero))
+                mean = s1 / kdim
+                rstd = jax.lax.rsqrt(jnp.maximum(s2 / kdim - mean * mean, 0.0) + fdm.LN_EPS)
+
             def step(t, acc):
                 xa = x_ref[:, pl.ds(t * bk, bk)]
+                if with_ln:
+                    g = s_ref[pl.ds(t * bk, bk)][None, :]
+                    c = b_ref[pl.ds(t * bk, bk)][None, :]
+                    xa = jax.nn.silu((xa - mean) * rstd * g + c)
                 wb = w_ref[pl.ds(t * bk, bk), :]
                 return acc + jnp.dot(xa, wb, preferred_element_type=jnp.float32)
 
-            o_ref[...] = jax.lax.fori_loop(0, kdim // bk, step,
-                                           jnp.zeros((bm, bn), jnp.float32))
+            o_ref[...] = jax.lax.fori_loop(0, trips, step, jnp.zeros((bm, bn), jnp.float32))
 
         out = pl.pallas_call(
             body, out_shape=jax.ShapeDtypeStruct((padded, n), jnp.float32),
             grid=(padded // bm, n // bn),
             in_specs=[pl.BlockSpec((bm, kdim), lambda i, j: (i, 0)),
-                      pl.BlockSpec((kdim, bn), lambda i, j: (0, j))],
+                      pl.BlockSpec((kdim, bn), lambda i, j: (0, j)),
+                      pl.BlockSpec((kdim,), lambda i, j: (0,)),
+                      pl.BlockSpec((kdim,), lambda i, j: (0,))],
             out_specs=pl.BlockSpec((bm, bn), lambda i, j: (i, j)),
             interpret=jax.default_backend() != "gpu",
             compiler_params=plt.CompilerParams(num_warps=fdm.NUM_WARPS,
                                                num_stages=fdm.NUM_STAGES),
-        )(xp, w)
+        )(xp, w, s, b)
         return out[:rows]
 
     return {
@@ -97,7 +116,8 @@ def _forms(width: int):
         "kernel_ln": kln,
         # 1 output column, broadcast back to the width so the chain keeps its shape
         "kernel_ln_n1": lambda x, w, s, b: x + kln(x, w[:, :1], s, b),
-        "pallas_matmul": pallas_matmul,
+        "pallas_matmul": lambda x, w, s, b: block_matmul(x, w, s, b, False),
+        "pallas_ln_matmul": lambda x, w, s, b: block_matmul(x, w, s, b, True),
     }
 
 

@@ -8,7 +8,8 @@
 #   kernel_ln_n1 within 30 % of it (the time does not scale with the work); kernel_raw
 #   tells whether the loads and the product or the LayerNorm's extra pass cost it, and
 #   pallas_matmul (the documented BlockSpec form) whether the gathered, masked loads do:
-#   prediction 4-8 us.
+#   prediction 4-8 us; pallas_ln_matmul (that form with the LN prologue) whether the
+#   prologue does: prediction within 2x of pallas_matmul.
 # (2) fused_step_bench.py (weights now jit arguments; session 44 closed over them as
 #   constants and its XLA form of the fused step was as slow as the kernels, 267 against
 #   171 us): prediction model 165-185 us, fused_xla within -10 to +3 % of it, fused
