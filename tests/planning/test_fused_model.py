@@ -82,11 +82,14 @@ def test_nested_vmap_merges_into_one_batch():
             jax.tree.map(lambda l: jnp.stack([l, l]), fw))
 
 
-def test_plan_with_the_fused_model_equals_the_models_plan():
+@pytest.mark.parametrize("after", [False, True], ids=["in_chain", "score_after_rollout"])
+def test_plan_with_the_fused_model_equals_the_models_plan(after):
+    """The whole plan (prepare once, step_reward in the candidate rollouts; with
+    ``score_after_rollout`` the step and the base reward on the prepared weights)."""
     params = _params(CFG)
     base = internal_model_planner(0.99, 5)
     cfg = MPPIConfig(horizon=3, iterations=2, num_samples=24, policy_samples=4, num_elites=8,
-                     discount=0.95, use_constraints=False)
+                     discount=0.95, use_constraints=False, score_after_rollout=after)
     from viploco.planning.constraints import make_limits
 
     na = DIMS.action
