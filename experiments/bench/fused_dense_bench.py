@@ -11,7 +11,8 @@ candidate rows, the model's hidden size), applied ``--chain`` times in sequence 
 measured without launch gaps, for each form:
 
 * ``xla_raw``: ``x @ W`` (XLA, the floor of the product alone);
-* ``xla_ln``: ``silu(LayerNorm(x)) @ W`` (XLA: reduction, elementwise, product);
+* ``xla_ln``: ``silu(LayerNorm(x)) @ W`` (``fused_dense``'s XLA form: reduction,
+  elementwise, product);
 * ``kernel_raw`` / ``kernel_ln``: ``fused_dense`` with the RAW / LN_SILU prologue (Pallas);
 * ``kernel_ln_n1``: the LN_SILU kernel with a 1-column output (the reward mean's layer),
   whose time is all overhead;
@@ -44,22 +45,16 @@ from viploco.planning import fused_dense as fdm
 from viploco.planning.fused_dense import Prologue, Segment, fused_dense
 
 
-def _ln_silu(x, scale, bias):
-    mean = jnp.mean(x, -1, keepdims=True)
-    var = jnp.maximum(jnp.mean(x * x, -1, keepdims=True) - mean * mean, 0.0)
-    return jax.nn.silu((x - mean) * jax.lax.rsqrt(var + fdm.LN_EPS) * scale + bias)
-
-
 def _forms(width: int):
     raw, ln = (Segment(Prologue.RAW, width),), (Segment(Prologue.LN_SILU, width),)
 
-    def kernel(segments, with_ln):
+    def layer(segments, with_ln, use_pallas):
         def f(x, w, scale, bias):
             inputs = (x, scale, bias) if with_ln else (x,)
-            return fused_dense(segments, inputs, w, use_pallas=True)[0]
+            return fused_dense(segments, inputs, w, use_pallas=use_pallas)[0]
         return f
 
-    kln = kernel(ln, True)
+    kln = layer(ln, True, True)
 
     def block_matmul(x, w, s, b, with_ln):
         from jax.experimental import pallas as pl
@@ -111,8 +106,8 @@ def _forms(width: int):
 
     return {
         "xla_raw": lambda x, w, s, b: x @ w,
-        "xla_ln": lambda x, w, s, b: _ln_silu(x, s, b) @ w,
-        "kernel_raw": kernel(raw, False),
+        "xla_ln": layer(ln, True, False),             # fused_dense's XLA form
+        "kernel_raw": layer(raw, False, True),
         "kernel_ln": kln,
         # 1 output column, broadcast back to the width so the chain keeps its shape
         "kernel_ln_n1": lambda x, w, s, b: x + kln(x, w[:, :1], s, b),

@@ -47,6 +47,15 @@ class MLP(nn.Module):
         return x
 
 
+def gru_update(reset: Array, cand: Array, update: Array, h: Array) -> Array:
+    """:class:`LayerNormGRU`'s new state from its normalised gate pre-activations (each
+    (..., D)) and the old state h: reset and update gates, the update biased by -1."""
+    reset = jax.nn.sigmoid(reset)
+    cand = jnp.tanh(reset * cand)
+    update = jax.nn.sigmoid(update - 1.0)
+    return update * cand + (1.0 - update) * h
+
+
 class LayerNormGRU(nn.Module):
     """GRU cell with a LayerNorm on the gates and an update bias of -1 (DreamerV3 style)."""
 
@@ -55,11 +64,7 @@ class LayerNormGRU(nn.Module):
     @nn.compact
     def __call__(self, h: Array, inp: Array) -> Array:
         parts = nn.Dense(3 * self.units, use_bias=False)(jnp.concatenate([inp, h], -1))
-        reset, cand, update = jnp.split(nn.LayerNorm()(parts), 3, axis=-1)
-        reset = jax.nn.sigmoid(reset)
-        cand = jnp.tanh(reset * cand)
-        update = jax.nn.sigmoid(update - 1.0)
-        return update * cand + (1.0 - update) * h
+        return gru_update(*jnp.split(nn.LayerNorm()(parts), 3, axis=-1), h)
 
 
 class DepthEncoder(nn.Module):

@@ -46,6 +46,7 @@ import jax
 import jax.numpy as jnp
 
 from viploco.model.latent import symlog
+from viploco.model.networks import gru_update
 
 Array = jax.Array
 
@@ -95,19 +96,11 @@ def _ln(x: Array, scale: Array, bias: Array) -> Array:
     return (x - mean) * jax.lax.rsqrt(var + LN_EPS) * scale + bias
 
 
-def _gru_state(parts: Array, h: Array, scale: Array, bias: Array) -> Array:
-    reset, cand, update = jnp.split(_ln(parts, scale, bias), 3, axis=-1)
-    reset = jax.nn.sigmoid(reset)
-    cand = jnp.tanh(reset * cand)
-    update = jax.nn.sigmoid(update - 1.0)
-    return update * cand + (1.0 - update) * h
-
-
 def _segment_input(seg: Segment, arrays: tuple[Array, ...]) -> Array:
     """The transformed (B, width) input of one segment, as XLA ops."""
     if seg.prologue is Prologue.GRU:
         parts, h, scale, bias = arrays
-        return _gru_state(parts, h, scale, bias)
+        return gru_update(*jnp.split(_ln(parts, scale, bias), 3, axis=-1), h)
     x = arrays[0][:, seg.offset: seg.offset + seg.width]
     if seg.prologue is Prologue.RAW:
         return x
@@ -165,7 +158,7 @@ def _kernel(*refs, segments: tuple[Segment, ...], widths: tuple[int, ...], b: in
     from jax.experimental.pallas import triton as plt
 
     n_in = sum(_arity(s.prologue) for s in segments)
-    in_refs, rest = refs[:n_in], refs[n_in:]
+    groups, rest = _split_inputs(segments, refs[:n_in]), refs[n_in:]
     w_ref = rest[0]
     bias_ref = rest[1] if has_bias else None
     out_ref = rest[1 + has_bias]
@@ -201,10 +194,7 @@ def _kernel(*refs, segments: tuple[Segment, ...], widths: tuple[int, ...], b: in
 
     acc = jnp.zeros((bm, bn), jnp.float32)
     k_base = 0
-    i = 0
-    for seg, wt in zip(segments, widths, strict=True):
-        arrs = in_refs[i: i + _arity(seg.prologue)]
-        i += _arity(seg.prologue)
+    for seg, wt, arrs in zip(segments, widths, groups, strict=True):
         width = seg.width
         stats = None
         if seg.prologue is Prologue.LN_SILU:
@@ -224,10 +214,7 @@ def _kernel(*refs, segments: tuple[Segment, ...], widths: tuple[int, ...], b: in
                     gb = plt.load(bias.at[off], mask=(k0 + kk) < width, other=0.0)
                     gates.append((v - m) * r * gs + gb)
                 hv, ok = load_x(h, width, 0, width, k0)
-                reset = jax.nn.sigmoid(gates[0])
-                cand = jnp.tanh(reset * gates[1])
-                update = jax.nn.sigmoid(gates[2] - 1.0)
-                a = update * cand + (1.0 - update) * hv
+                a = gru_update(*gates, hv)
                 plt.store(hnew_ref.at[rows * width + k0 + kk], a, mask=ok & (pid_n == 0))
                 return jnp.where(ok, a, 0.0)
             v, ok = load_x(arrs[0], wt, seg.offset, width, k0)

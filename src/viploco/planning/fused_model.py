@@ -161,9 +161,12 @@ def _chain(x: Array, offset: int, width: int, lns: tuple[LNLayer, ...],
     return out
 
 
-def _fused_step_impl(fw: FusedWeights, h: Array, z: Array, x: Array, a: Array,
-                     gumbel: Array) -> tuple[Array, Array, Array, Array]:
-    """(B, ...) -> h', z', x' of the prior step and the reward mean (B,) at (y, a)."""
+@jax.custom_batching.custom_vmap
+def fused_step(fw: FusedWeights, h: Array, z: Array, x: Array, a: Array, gumbel: Array
+               ) -> tuple[Array, Array, Array, Array]:
+    """One prior step and the reward mean at (y, a), for (B, ...) h, z, x, a and (B, stoch,
+    classes) Gumbel noise: (h', z', x', reward (B,)). Under ``vmap`` (weights unbatched) the
+    mapped axis is merged into B."""
     cfg = fw.base.cfg
     s, d, dx, na = cfg.stoch_flat, cfg.deter, x.shape[-1], a.shape[-1]
     u, vw = fw.ln_in.scale.shape[0], fw.ln_r0.scale.shape[0]
@@ -184,15 +187,6 @@ def _fused_step_impl(fw: FusedWeights, h: Array, z: Array, x: Array, a: Array,
     x_new = rigid_body_step(x, out[:, 0:3], out[:, 3:6], out[:, 6:], fw.mass, fw.inertia,
                             cfg.dt, semi_implicit=cfg.prior_semi_implicit)
     return h_new, z_new, x_new, reward
-
-
-@jax.custom_batching.custom_vmap
-def fused_step(fw: FusedWeights, h: Array, z: Array, x: Array, a: Array, gumbel: Array
-               ) -> tuple[Array, Array, Array, Array]:
-    """One prior step and the reward mean at (y, a), for (B, ...) h, z, x, a and (B, stoch,
-    classes) Gumbel noise: (h', z', x', reward (B,)). Under ``vmap`` (weights unbatched) the
-    mapped axis is merged into B."""
-    return _fused_step_impl(fw, h, z, x, a, gumbel)
 
 
 @fused_step.def_vmap
