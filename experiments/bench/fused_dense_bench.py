@@ -24,6 +24,15 @@ measured without launch gaps, for each form:
   first K loop, each chunk normalised before its product): if it is as fast as
   ``pallas_matmul``, the prologue is not what slows ``fused_dense``.
 
+* ``kernel_raw_in_trip`` / ``kernel_ln_in_trip``: the kernel with ``PREFETCH`` off (each K
+  chunk loaded in the trip that uses it: session 44's kernel);
+* ``kernel_ln@BMxBNxBKwW``: the LN kernel at other tilings (``--tilings``).
+
+Times: the wall time of the chain per layer (it includes the ``fori_loop``'s per-trip
+host round trip, ~10-15 us on an H100/H200: session 45's first run had every form at
+19-32 us), and from one traced call the device time per layer (the kernels' summed
+durations over ``--chain``) and the mean duration of the form's main kernel.
+
 If ``kernel_raw`` is already far above ``xla_raw``, the kernel's loads or product are slow
 (not its LayerNorm); if ``kernel_ln_n1`` is close to ``kernel_ln``, the time does not scale
 with the work at all. Needs a CUDA GPU for the kernel forms (on a CPU they run interpreted:
@@ -34,7 +43,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import statistics
+import tempfile
 import time
 
 import jax
@@ -44,8 +56,10 @@ from viploco.bench.common import device_name, time_call
 from viploco.planning import fused_dense as fdm
 from viploco.planning.fused_dense import Prologue, Segment, fused_dense
 
+TILING_FIELDS = ("BLOCK_M", "BLOCK_N", "BLOCK_K", "NUM_WARPS")
 
-def _forms(width: int):
+
+def _forms(width: int, tilings: list[str]):
     raw, ln = (Segment(Prologue.RAW, width),), (Segment(Prologue.LN_SILU, width),)
 
     def layer(segments, with_ln, use_pallas):
@@ -104,16 +118,48 @@ def _forms(width: int):
         )(xp, w, s, b)
         return out[:rows]
 
-    return {
-        "xla_raw": lambda x, w, s, b: x @ w,
-        "xla_ln": layer(ln, True, False),             # fused_dense's XLA form
-        "kernel_raw": layer(raw, False, True),
-        "kernel_ln": kln,
+    # name -> (layer, fused_dense module settings while it is traced)
+    forms = {
+        "xla_raw": (lambda x, w, s, b: x @ w, {}),
+        "xla_ln": (layer(ln, True, False), {}),             # fused_dense's XLA form
+        "kernel_raw": (layer(raw, False, True), {}),
+        "kernel_ln": (kln, {}),
         # 1 output column, broadcast back to the width so the chain keeps its shape
-        "kernel_ln_n1": lambda x, w, s, b: x + kln(x, w[:, :1], s, b),
-        "pallas_matmul": lambda x, w, s, b: block_matmul(x, w, s, b, False),
-        "pallas_ln_matmul": lambda x, w, s, b: block_matmul(x, w, s, b, True),
+        "kernel_ln_n1": (lambda x, w, s, b: x + kln(x, w[:, :1], s, b), {}),
+        "kernel_raw_in_trip": (layer(raw, False, True), {"PREFETCH": False}),
+        "kernel_ln_in_trip": (kln, {"PREFETCH": False}),
+        "pallas_matmul": (lambda x, w, s, b: block_matmul(x, w, s, b, False), {}),
+        "pallas_ln_matmul": (lambda x, w, s, b: block_matmul(x, w, s, b, True), {}),
     }
+    for t in tilings:
+        forms[f"kernel_ln@{t}"] = (kln, parse_tiling(t))
+    return forms
+
+
+def parse_tiling(text: str) -> dict[str, int]:
+    """``BMxBNxBKwW`` (e.g. ``64x64x32w4``) as fused_dense module settings."""
+    try:
+        blocks, warps = text.split("w")
+        vals = [int(v) for v in blocks.split("x")] + [int(warps)]
+    except ValueError:
+        vals = []
+    if len(vals) != 4:
+        raise ValueError(f"tiling {text!r} is not BMxBNxBKwWARPS, e.g. 64x64x32w4")
+    return dict(zip(TILING_FIELDS, vals, strict=True))
+
+
+def device_time(fn, trace_dir: str) -> tuple[float, float, str]:
+    """From one traced call of ``fn``: (summed kernel durations [us], mean duration of the
+    kernel with the largest total [us], its name)."""
+    from planner_profile import _trace_events, device_kernels, kernels_by_name
+
+    with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
+        jax.block_until_ready(fn())
+    kern = device_kernels(_trace_events(trace_dir))
+    if not kern:
+        return float("nan"), float("nan"), ""
+    name, durs = max(kernels_by_name(kern).items(), key=lambda kv: sum(kv[1]))
+    return sum(float(e["dur"]) for e in kern), statistics.fmean(durs), name
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -123,8 +169,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--width", type=int, default=512)
     ap.add_argument("--chain", type=int, default=64)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--tilings", default="",
+                    help="comma-separated BMxBNxBKwWARPS tilings of the LN kernel to add")
     ap.add_argument("--out", required=True)
-    return ap.parse_args(argv)
+    a = ap.parse_args(argv)
+    a.tilings = [t for t in a.tilings.split(",") if t]
+    for t in a.tilings:
+        try:
+            parse_tiling(t)
+        except ValueError as e:
+            ap.error(f"--tilings: {e}")
+    return a
 
 
 def main() -> None:
@@ -135,31 +190,45 @@ def main() -> None:
     scale = 1.0 + 0.1 * jax.random.normal(k[2], (a.width,))
     bias = 0.1 * jax.random.normal(k[3], (a.width,))
     rows = []
-    for name, layer in _forms(a.width).items():
+    for name, (layer, settings) in _forms(a.width, a.tilings).items():
         def chain(x, w, s, b, layer=layer):
             return jax.lax.fori_loop(0, a.chain, lambda i, v: jnp.tanh(layer(v, w, s, b)), x)
 
-        fn = jax.jit(chain)
+        fn = jax.jit(chain)      # a new trace: the settings below are read while tracing
+        saved = {k: getattr(fdm, k) for k in settings}
+        for k, v in settings.items():
+            setattr(fdm, k, v)
         try:
             compile_s, sec = time_call(lambda fn=fn: fn(x, w, scale, bias), a.repeats)
+            dev_us, main_us, main = device_time(lambda fn=fn: fn(x, w, scale, bias),
+                                                tempfile.mkdtemp(prefix="fused_dense_"))
         except Exception as e:  # noqa: BLE001 -- a form that does not compile: recorded
             rows.append({"form": name, "error": repr(e)[:300]})
             continue
+        finally:
+            for k, v in saved.items():
+                setattr(fdm, k, v)
+        traced = not math.isnan(dev_us)      # NaN off a GPU (no device stream in the trace)
         rows.append({"form": name, "us_per_layer": 1e6 * sec / a.chain,
-                     "compile_s": compile_s})
+                     "device_us_per_layer": dev_us / a.chain if traced else None,
+                     "main_kernel_us": main_us if traced else None,
+                     "main_kernel": main[:80], "compile_s": compile_s})
     result = {"meta": {"device": device_name(), "jax": jax.__version__, "rows": a.rows,
                        "width": a.width, "chain": a.chain, "repeats": a.repeats,
                        "tiling": [fdm.BLOCK_M, fdm.BLOCK_N, fdm.BLOCK_K, fdm.NUM_WARPS,
-                                  fdm.NUM_STAGES],
+                                  fdm.NUM_STAGES], "prefetch": fdm.PREFETCH,
                        "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")}, "rows": rows}
     print(f"one dense layer, {device_name()}, {a.rows} x {a.width} -> {a.width}, "
           f"{a.chain} in sequence (each + tanh)")
     for r in rows:
         if "error" in r:
-            print(f"  {r['form']:14s} error: {r['error']}")
+            print(f"  {r['form']:22s} error: {r['error']}")
         else:
-            print(f"  {r['form']:14s} {r['us_per_layer']:8.1f} us  (compile "
-                  f"{r['compile_s']:.1f} s)")
+            dev = r["device_us_per_layer"] or float("nan")
+            main_us = r["main_kernel_us"] or float("nan")
+            print(f"  {r['form']:22s} wall {r['us_per_layer']:6.1f} us  device {dev:6.1f} us"
+                  f"  main kernel {main_us:6.1f} us  (compile {r['compile_s']:.1f} s)  "
+                  f"{r['main_kernel'][:40]}")
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     with open(a.out, "w") as fh:
         json.dump(result, fh, indent=1)

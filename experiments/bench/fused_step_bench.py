@@ -120,7 +120,8 @@ def main() -> None:
         return im.ModelState(h=h, z=z, x=x), r
 
     default, saved_default = _tiling_name(), fdm.DEFAULT_USE_PALLAS
-    forms = [("model", None), ("fused", default), ("fused_xla", None)]
+    saved_prefetch = fdm.PREFETCH
+    forms = [("model", None), ("fused", default), ("fused_in_trip", None), ("fused_xla", None)]
     forms += [("fused", b) for b in a.blocks.split(",") if b and b != default]
     outs, rows = {}, []
     for name, tiling in forms:
@@ -130,6 +131,8 @@ def main() -> None:
         # fused_xla: the fused arithmetic (shared layers, one product each) as XLA ops;
         # the other fused forms: the Pallas kernel on a CUDA GPU
         fdm.DEFAULT_USE_PALLAS = False if name == "fused_xla" else None
+        # fused_in_trip: the kernel with each K chunk loaded in the trip that uses it
+        fdm.PREFETCH = name != "fused_in_trip"
         fn = _chain(model_step if name == "model" else fused)   # a new trace
         args = ((params if name == "model" else fw), y0, actions, noise)
         try:
@@ -141,7 +144,7 @@ def main() -> None:
         rows.append({"form": label, "tiling": tiling, "us_per_step": 1e6 * s / a.steps,
                      "compile_s": compile_s})
     _set_tiling(default)
-    fdm.DEFAULT_USE_PALLAS = saved_default
+    fdm.DEFAULT_USE_PALLAS, fdm.PREFETCH = saved_default, saved_prefetch
     (yr, (rr, xr)), (yf, (rf, xf)) = outs["model"], outs["fused"]
     best = min((r for r in rows if "us_per_step" in r), key=lambda r: r["us_per_step"])
     diff = {"h_last": float(jnp.max(jnp.abs(yr.h - yf.h))),

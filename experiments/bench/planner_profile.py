@@ -125,6 +125,8 @@ def hlo_census(text: str) -> dict[str, Any]:
         return {"error": "no ENTRY computation found"}
     per_exec = implied(entry)
     return {"entry_kernels": own(entry), "while_loops": loops,
+            # Pallas (Triton) kernels in the program: tells a kernel variant actually ran
+            "triton_custom_calls": text.count("__gpu$xla.gpu.triton"),
             "kernels_per_execution_implied": per_exec,
             "unknown_trip_counts": sum(1 for lp in loops if lp["trip_count"] is None)}
 
@@ -208,9 +210,9 @@ class Variant:
 
     cfg: dict[str, Any]
     model: Callable[[], PlannerModel] | None = None
-    use_pallas: bool | None = False
-    """``viploco.planning.fused_dense.DEFAULT_USE_PALLAS`` while it is traced (None: the
-    Pallas kernel on a CUDA GPU)."""
+    fused_dense: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """``viploco.planning.fused_dense`` module settings while it is traced, e.g.
+    ``DEFAULT_USE_PALLAS`` None (the Pallas kernel on a CUDA GPU) or ``PREFETCH``."""
 
 
 def fused_step_planner() -> PlannerModel:
@@ -221,7 +223,9 @@ def fused_step_planner() -> PlannerModel:
 
 VARIANTS = {
     "default": Variant({}),
-    "fused": Variant({}, fused_step_planner, use_pallas=None),
+    "fused": Variant({}, fused_step_planner, {"DEFAULT_USE_PALLAS": None}),
+    "fused_in_trip": Variant({}, fused_step_planner,
+                             {"DEFAULT_USE_PALLAS": None, "PREFETCH": False}),
     "fused_xla": Variant({}, fused_step_planner),
     "keys_in_chain": Variant({}, keys_in_chain_planner),
     "after": Variant({"score_after_rollout": True}),
@@ -273,6 +277,7 @@ def profile(robot: str, robots: int, cfg: MPPIConfig, calls: int, trace_dir: str
         "device_busy_ms_per_step": stats["busy_ms"],
         "median_kernel_us": stats["median_us"],
         "implied_kernels_per_step_hlo": census.get("kernels_per_execution_implied"),
+        "triton_custom_calls_hlo": census.get("triton_custom_calls"),
     }
     top_rows = [{"name": k[:120], "per_step": len(v) / n, "mean_us": statistics.fmean(v),
                  "total_ms_per_step": sum(v) / n / 1e3} for k, v in top]
@@ -331,12 +336,19 @@ def main() -> None:
         cfg = dataclasses.replace(MPPIConfig(), **v.cfg)
         # raw traces outside --out: a call stopped mid-trace archives --out as it stands
         tdir = tempfile.mkdtemp(prefix=f"planner_trace_{variant}_")
-        saved, fdm.DEFAULT_USE_PALLAS = fdm.DEFAULT_USE_PALLAS, v.use_pallas
+        saved = {k: getattr(fdm, k) for k in v.fused_dense}
+        for k, val in v.fused_dense.items():
+            setattr(fdm, k, val)
+        # the fused variants share one (cached) PlannerModel and so one jit cache entry,
+        # which would hand a later variant an earlier one's program (session 45's first
+        # run: "fused" after "fused_xla" was fused_xla again): trace each variant afresh
+        jax.clear_caches()
         try:
             results[variant] = profile(a.robot, a.robots, cfg, a.calls, tdir,
                                        None if v.model is None else v.model())
         finally:
-            fdm.DEFAULT_USE_PALLAS = saved
+            for k, val in saved.items():
+                setattr(fdm, k, val)
         # written after every variant: a call stopped at its limit keeps what finished
         with open(os.path.join(a.out, "planner_profile.json"), "w") as fh:
             json.dump(results, fh, indent=1)

@@ -55,7 +55,11 @@ def test_reference_form_is_the_model_arithmetic():
     np.testing.assert_allclose(out, x @ w + bias, atol=2e-5)
 
 
-def test_interpreted_kernel_equals_reference():
+@pytest.mark.parametrize("prefetch", [True, False], ids=["prefetch", "in_trip"])
+def test_interpreted_kernel_equals_reference(monkeypatch, prefetch):
+    """Both load schedules of the K loops (``PREFETCH``: one trip ahead, or in the trip that
+    uses them) compute the same layer."""
+    monkeypatch.setattr(fd, "PREFETCH", prefetch)
     segments, inputs, w, bias = _case()
     ref, h_ref = fused_dense(segments, inputs, w, bias, use_pallas=False)
     out, h_new = fused_dense(segments, inputs, w, bias, use_pallas=True)

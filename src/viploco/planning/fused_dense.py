@@ -62,6 +62,9 @@ NUM_WARPS = 4
 """Warps per program."""
 NUM_STAGES = 2
 """Triton software-pipelining stages of the K loop."""
+PREFETCH = True
+"""Issue each K chunk's loads one loop trip ahead (:func:`_kernel`). Session 45 measures it
+against False (loads in the trip that uses them, sessions 44's kernel)."""
 UNROLL = False
 """Unroll the K loops into straight-line code (Python loops) instead of ``fori_loop``.
 Measured on an H100 (session 44, experiments/bench/NOTES.md): 383 against 375 us per model
@@ -153,7 +156,14 @@ def _kernel(*refs, segments: tuple[Segment, ...], widths: tuple[int, ...], b: in
     """One program: rows ``pid_m * BLOCK_M ...`` x columns ``pid_n * BLOCK_N ...`` of out.
 
     ``refs``: the segments' flat input refs (as :func:`_split_inputs`), flat W (K n,),
-    bias (n,) if any, then the flat outputs out (b n,) and h' (b D,) if a GRU segment."""
+    bias (n,) if any, then the flat outputs out (b n,) and h' (b D,) if a GRU segment.
+
+    Each K loop trip ``fetch``es its chunk's loads and ``use``s them (prologue, then the
+    product). With ``PREFETCH`` a trip issues the next chunk's loads before it uses the
+    current one (carried in registers), so that their latency overlaps its work: loads
+    whose values pass through a prologue before ``dot`` are not software-pipelined by
+    Triton's own pipeliner. Loads past a segment's width are masked off (no memory access).
+    """
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as plt
 
@@ -171,26 +181,43 @@ def _kernel(*refs, segments: tuple[Segment, ...], widths: tuple[int, ...], b: in
     kk = jax.lax.broadcasted_iota(jnp.int32, (1, bk), 1)       # chunk columns
     kr = jax.lax.broadcasted_iota(jnp.int32, (bk, 1), 0)       # chunk rows of W
 
+    def x_ok(k0, width):
+        return row_ok & ((k0 + kk) < width)
+
     def load_x(ref, width_total, col0, width, k0):
         c = k0 + kk
-        ok = row_ok & (c < width)
-        return plt.load(ref.at[rows * width_total + col0 + c], mask=ok, other=0.0), ok
+        return plt.load(ref.at[rows * width_total + col0 + c], mask=x_ok(k0, width),
+                        other=0.0)
+
+    def vec(ref, k0, width, off=0):
+        c = k0 + kk
+        return plt.load(ref.at[off + c], mask=c < width, other=0.0)
+
+    def pipelined(trips, fetch, use, carry):
+        """``carry = use(t, fetch(t), carry)`` for t < trips, the fetches one trip ahead
+        with ``PREFETCH``."""
+        if not PREFETCH:
+            return _loop(trips, lambda t, c: use(t, fetch(t), c), carry)
+
+        def body(t, c):
+            cur, inner = c
+            nxt = fetch(t + 1)
+            return nxt, use(t, cur, inner)
+
+        return _loop(trips, body, (fetch(0), carry))[1]
 
     def row_stats(ref, width_total, col0, width):
-        def body(i, carry):
-            s, ss = carry
-            v, _ = load_x(ref, width_total, col0, width, i * bk)
-            return s + jnp.sum(v, axis=1, keepdims=True), ss + jnp.sum(v * v, 1, keepdims=True)
+        # elementwise (bm, bk) sums; one reduction across the chunk at the end
+        def use(t, v, c):
+            return c[0] + v, c[1] + v * v
 
-        zero = jnp.zeros((bm, 1), jnp.float32)
-        s, ss = _loop(-(-width // bk), body, (zero, zero))
-        mean = s / width
-        var = jnp.maximum(ss / width - mean * mean, 0.0)
+        zero = jnp.zeros((bm, bk), jnp.float32)
+        s, ss = pipelined(-(-width // bk),
+                          lambda t: load_x(ref, width_total, col0, width, t * bk), use,
+                          (zero, zero))
+        mean = jnp.sum(s, axis=1, keepdims=True) / width
+        var = jnp.maximum(jnp.sum(ss, axis=1, keepdims=True) / width - mean * mean, 0.0)
         return mean, jax.lax.rsqrt(var + LN_EPS)
-
-    def vec(ref, k0, width):
-        c = k0 + kk
-        return plt.load(ref.at[c], mask=c < width, other=0.0)
 
     acc = jnp.zeros((bm, bn), jnp.float32)
     k_base = 0
@@ -202,40 +229,47 @@ def _kernel(*refs, segments: tuple[Segment, ...], widths: tuple[int, ...], b: in
         elif seg.prologue is Prologue.GRU:
             stats = row_stats(arrs[0], 3 * width, 0, 3 * width)
 
-        def chunk(k0, seg=seg, wt=wt, arrs=arrs, width=width, stats=stats):
+        def fetch_x(k0, seg=seg, wt=wt, arrs=arrs, width=width):
+            """The chunk's loads (floats only: masks are recomputed where used)."""
             if seg.prologue is Prologue.GRU:
                 parts, h, scale, bias = arrs
+                return (tuple(load_x(parts, 3 * width, g * width, width, k0) for g in range(3))
+                        + (load_x(h, width, 0, width, k0),)
+                        + tuple(vec(scale, k0, width, g * width) for g in range(3))
+                        + tuple(vec(bias, k0, width, g * width) for g in range(3)))
+            v = load_x(arrs[0], wt, seg.offset, width, k0)
+            if seg.prologue is Prologue.RAW:
+                return (v,)
+            if seg.prologue is Prologue.SYMLOG:
+                return v, vec(arrs[1], k0, width)
+            return v, vec(arrs[1], k0, width), vec(arrs[2], k0, width)
+
+        def transform(k0, got, seg=seg, width=width, stats=stats):
+            ok = x_ok(k0, width)
+            if seg.prologue is Prologue.GRU:
                 m, r = stats
-                gates = []
-                for g in range(3):
-                    v, ok = load_x(parts, 3 * width, g * width, width, k0)
-                    off = g * width + k0 + kk
-                    gs = plt.load(scale.at[off], mask=(k0 + kk) < width, other=0.0)
-                    gb = plt.load(bias.at[off], mask=(k0 + kk) < width, other=0.0)
-                    gates.append((v - m) * r * gs + gb)
-                hv, ok = load_x(h, width, 0, width, k0)
-                a = gru_update(*gates, hv)
+                gates = [(got[g] - m) * r * got[4 + g] + got[7 + g] for g in range(3)]
+                a = gru_update(*gates, got[3])
                 plt.store(hnew_ref.at[rows * width + k0 + kk], a, mask=ok & (pid_n == 0))
                 return jnp.where(ok, a, 0.0)
-            v, ok = load_x(arrs[0], wt, seg.offset, width, k0)
             if seg.prologue is Prologue.RAW:
-                return v
+                return got[0]
             if seg.prologue is Prologue.SYMLOG:
-                keep = vec(arrs[1], k0, width)
-                return jnp.where(ok & (keep > 0.5), symlog(v), 0.0)
+                return jnp.where(ok & (got[1] > 0.5), symlog(got[0]), 0.0)
             m, r = stats
-            y = (v - m) * r * vec(arrs[1], k0, width) + vec(arrs[2], k0, width)
-            return jnp.where(ok, jax.nn.silu(y), 0.0)
+            return jnp.where(ok, jax.nn.silu((got[0] - m) * r * got[1] + got[2]), 0.0)
 
-        def body(t, acc, chunk=chunk, width=width, k_base=k_base):
+        def fetch(t, fetch_x=fetch_x, width=width, k_base=k_base):
             k0 = t * bk
-            a = chunk(k0)
-            wrow = k_base + k0 + kr
-            wv = plt.load(w_ref.at[wrow * n + cols], mask=((k0 + kr) < width) & col_ok,
-                          other=0.0)
-            return acc + jnp.dot(a, wv, preferred_element_type=jnp.float32)
+            wv = plt.load(w_ref.at[(k_base + k0 + kr) * n + cols],
+                          mask=((k0 + kr) < width) & col_ok, other=0.0)
+            return fetch_x(k0) + (wv,)
 
-        acc = _loop(-(-width // bk), body, acc)
+        def use(t, got, acc, transform=transform):
+            a = transform(t * bk, got[:-1])
+            return acc + jnp.dot(a, got[-1], preferred_element_type=jnp.float32)
+
+        acc = pipelined(-(-width // bk), fetch, use, acc)
         k_base += width
     if has_bias:
         acc = acc + plt.load(bias_ref.at[cols], mask=col_ok, other=0.0)
