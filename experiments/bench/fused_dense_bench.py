@@ -26,6 +26,7 @@ measured without launch gaps, for each form:
 
 * ``kernel_raw_in_trip`` / ``kernel_ln_in_trip``: the kernel with ``PREFETCH`` off (each K
   chunk loaded in the trip that uses it: session 44's kernel);
+* ``kernel_ln_bf16``: the LN kernel with bfloat16 operands (``DOT_BF16``);
 * ``kernel_ln@BMxBNxBKwW``: the LN kernel at other tilings (``--tilings``).
 
 Times: the wall time of the chain per layer (it includes the ``fori_loop``'s per-trip
@@ -128,6 +129,7 @@ def _forms(width: int, tilings: list[str]):
         "kernel_ln_n1": (lambda x, w, s, b: x + kln(x, w[:, :1], s, b), {}),
         "kernel_raw_in_trip": (layer(raw, False, True), {"PREFETCH": False}),
         "kernel_ln_in_trip": (kln, {"PREFETCH": False}),
+        "kernel_ln_bf16": (kln, {"DOT_BF16": True}),
         "pallas_matmul": (lambda x, w, s, b: block_matmul(x, w, s, b, False), {}),
         "pallas_ln_matmul": (lambda x, w, s, b: block_matmul(x, w, s, b, True), {}),
     }

@@ -10,11 +10,12 @@
 #   for its load. Prediction (device us): xla_raw 3-6, xla_ln 6-10 (3 kernels);
 #   kernel_raw ~ kernel_raw_in_trip (RAW loads feed dot directly) within 20 %;
 #   kernel_ln_in_trip 10-16; kernel_ln (prefetch) 4-8, i.e. <= 0.6 x in_trip.
-#   Tilings of the LN kernel: within 30 % of each other unless one spills.
+#   kernel_ln_bf16 (bf16 operands): 0.6-0.9 x kernel_ln. Tilings of the LN kernel: within 30 % of each other unless one spills.
 # (2) fused_step_bench.py: s45a model 167.2, fused 273.0 us/step (H200). Prediction:
 #   fused_in_trip 250-290, fused (prefetch) 120-180, model 160-185.
-# (3) planner_profile.py default,fused,fused_in_trip,fused_xla: s45a default 9.92 ms
-#   (H200). Prediction: fused 6-9 ms if (1) holds; fused_in_trip 15-20.
+# (3) planner_profile.py default,fused,fused_in_trip,fused_bf16,fused_xla: s45a default
+#   9.92 ms (H200). Prediction: fused 6-9 ms if (1) holds; fused_in_trip 15-20;
+#   fused_bf16 0.8-0.95 x fused.
 # Run as: CALL_S=380 timeout 390 bash experiments/bench/gpu_call_s45b.sh 2>&1 | tee $OUT/log.txt
 #   (carry .whl). Comes back as $OUT/results.tar.
 set -u
@@ -28,5 +29,5 @@ run 100 python3 experiments/bench/fused_dense_bench.py \
 [ $(left) -ge 90 ] && run 90 python3 experiments/bench/fused_step_bench.py \
   --out $OUT/bench/fused_step.json
 L=$(left); [ $L -ge 90 ] && run $L python3 experiments/bench/planner_profile.py \
-  --variants default,fused,fused_in_trip,fused_xla --calls 10 --out $OUT/bench/planner_profile
+  --variants default,fused,fused_in_trip,fused_bf16,fused_xla --calls 10 --out $OUT/bench/planner_profile
 tar tf $OUT/results.tar; echo "=== $(date +%T) done"

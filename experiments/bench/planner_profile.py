@@ -226,6 +226,8 @@ VARIANTS = {
     "fused": Variant({}, fused_step_planner, {"DEFAULT_USE_PALLAS": None}),
     "fused_in_trip": Variant({}, fused_step_planner,
                              {"DEFAULT_USE_PALLAS": None, "PREFETCH": False}),
+    "fused_bf16": Variant({}, fused_step_planner,
+                          {"DEFAULT_USE_PALLAS": None, "DOT_BF16": True}),
     "fused_xla": Variant({}, fused_step_planner),
     "keys_in_chain": Variant({}, keys_in_chain_planner),
     "after": Variant({"score_after_rollout": True}),

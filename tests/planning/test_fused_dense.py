@@ -98,3 +98,15 @@ def test_gpu_lowering_builds_the_triton_kernel():
     f = jax.jit(lambda i, w, b: fd._fused_dense_pallas(segments, i, w, b))
     text = f.trace(inputs, w, bias).lower(lowering_platforms=("cuda",)).as_text()
     assert "triton" in text
+
+
+def test_bf16_operands_round_only(monkeypatch):
+    """``DOT_BF16``: the same layer with bfloat16-rounded operands (8 mantissa bits: errors
+    of ~1e-2 relative at these sums, not of the size of the values)."""
+    monkeypatch.setattr(fd, "DOT_BF16", True)
+    segments, inputs, w, bias = _case()
+    ref, h_ref = fused_dense(segments, inputs, w, bias, use_pallas=False)
+    out, h_new = fused_dense(segments, inputs, w, bias, use_pallas=True)
+    err = float(jnp.max(jnp.abs(out - ref)))
+    assert 0.0 < err < 2e-2 * float(jnp.max(jnp.abs(ref)))
+    np.testing.assert_allclose(h_new, h_ref, atol=1e-6)     # h' is computed before the product

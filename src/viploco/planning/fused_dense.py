@@ -65,6 +65,9 @@ NUM_STAGES = 2
 PREFETCH = True
 """Issue each K chunk's loads one loop trip ahead (:func:`_kernel`). Session 45 measures it
 against False (loads in the trip that uses them, sessions 44's kernel)."""
+DOT_BF16 = False
+"""Round both operands of each chunk's product to bfloat16 (float32 accumulation), as
+``MPPIConfig.matmul_precision`` BF16 does for XLA's products; default off (TF32)."""
 UNROLL = False
 """Unroll the K loops into straight-line code (Python loops) instead of ``fori_loop``.
 Measured on an H100 (session 44, experiments/bench/NOTES.md): 383 against 375 us per model
@@ -266,8 +269,10 @@ def _kernel(*refs, segments: tuple[Segment, ...], widths: tuple[int, ...], b: in
             return fetch_x(k0) + (wv,)
 
         def use(t, got, acc, transform=transform):
-            a = transform(t * bk, got[:-1])
-            return acc + jnp.dot(a, got[-1], preferred_element_type=jnp.float32)
+            a, wv = transform(t * bk, got[:-1]), got[-1]
+            if DOT_BF16:
+                a, wv = a.astype(jnp.bfloat16), wv.astype(jnp.bfloat16)
+            return acc + jnp.dot(a, wv, preferred_element_type=jnp.float32)
 
         acc = pipelined(-(-width // bk), fetch, use, acc)
         k_base += width
