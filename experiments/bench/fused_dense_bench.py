@@ -57,8 +57,6 @@ from viploco.bench.common import device_name, time_call
 from viploco.planning import fused_dense as fdm
 from viploco.planning.fused_dense import Prologue, Segment, fused_dense
 
-TILING_FIELDS = ("BLOCK_M", "BLOCK_N", "BLOCK_K", "NUM_WARPS")
-
 
 def _forms(width: int, tilings: list[str]):
     raw, ln = (Segment(Prologue.RAW, width),), (Segment(Prologue.LN_SILU, width),)
@@ -134,20 +132,8 @@ def _forms(width: int, tilings: list[str]):
         "pallas_ln_matmul": (lambda x, w, s, b: block_matmul(x, w, s, b, True), {}),
     }
     for t in tilings:
-        forms[f"kernel_ln@{t}"] = (kln, parse_tiling(t))
+        forms[f"kernel_ln@{t}"] = (kln, fdm.tiling_settings(t))
     return forms
-
-
-def parse_tiling(text: str) -> dict[str, int]:
-    """``BMxBNxBKwW`` (e.g. ``64x64x32w4``) as fused_dense module settings."""
-    try:
-        blocks, warps = text.split("w")
-        vals = [int(v) for v in blocks.split("x")] + [int(warps)]
-    except ValueError:
-        vals = []
-    if len(vals) != 4:
-        raise ValueError(f"tiling {text!r} is not BMxBNxBKwWARPS, e.g. 64x64x32w4")
-    return dict(zip(TILING_FIELDS, vals, strict=True))
 
 
 def device_time(fn, trace_dir: str) -> tuple[float, float, str]:
@@ -178,7 +164,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     a.tilings = [t for t in a.tilings.split(",") if t]
     for t in a.tilings:
         try:
-            parse_tiling(t)
+            fdm.tiling_settings(t)
         except ValueError as e:
             ap.error(f"--tilings: {e}")
     return a

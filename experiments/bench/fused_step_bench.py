@@ -23,7 +23,6 @@ import argparse
 import dataclasses
 import json
 import os
-import re
 import time
 
 import jax
@@ -51,9 +50,6 @@ def _chain(step):
     return jax.jit(run)
 
 
-_TILING = re.compile(r"(\d+)x(\d+)x(\d+)w(\d+)s(\d+)u([01])")
-
-
 def _tiling_name() -> str:
     return (f"{fdm.BLOCK_M}x{fdm.BLOCK_N}x{fdm.BLOCK_K}w{fdm.NUM_WARPS}"
             f"s{fdm.NUM_STAGES}u{int(fdm.UNROLL)}")
@@ -62,13 +58,8 @@ def _tiling_name() -> str:
 def _set_tiling(name: str) -> None:
     """Set viploco.planning.fused_dense's tiling constants from BMxBNxBKwWsSuU (U: 1 unrolled
     K loops, 0 rolled; read when a program is traced)."""
-    m = _TILING.fullmatch(name)
-    if m is None:
-        raise SystemExit(f"--blocks: {name!r} is not BMxBNxBKwWARPSsSTAGESuUNROLL, e.g. "
-                         "64x64x32w4s2u1")
-    vals = list(map(int, m.groups()))
-    fdm.BLOCK_M, fdm.BLOCK_N, fdm.BLOCK_K, fdm.NUM_WARPS, fdm.NUM_STAGES = vals[:5]
-    fdm.UNROLL = bool(vals[5])
+    for k, v in fdm.tiling_settings(name).items():
+        setattr(fdm, k, v)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -87,9 +78,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     for b in a.blocks.split(","):
-        if b and _TILING.fullmatch(b) is None:
-            ap.error(f"--blocks: {b!r} is not BMxBNxBKwWARPSsSTAGESuUNROLL, e.g. "
-                     "64x64x32w4s2u1")
+        try:
+            if b:
+                fdm.tiling_settings(b)
+        except ValueError as e:
+            ap.error(f"--blocks: {e}")
     return a
 
 

@@ -323,9 +323,23 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--calls", type=int, default=10)
     ap.add_argument("--variants", default="default",
                     help=f"comma-separated, of {','.join(VARIANTS)}")
+    ap.add_argument("--fused-tilings", default="",
+                    help="comma-separated kernel tilings BMxBNxBKwWARPS: adds a variant "
+                         "fused@TILING (and fused_bf16@TILING with --fused-bf16) for each")
+    ap.add_argument("--fused-bf16", action="store_true")
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     a.variants = check_choices(ap, a.variants, list(VARIANTS), "--variants")
+    for t in (t for t in a.fused_tilings.split(",") if t):
+        try:
+            settings = fdm.tiling_settings(t)
+        except ValueError as e:
+            ap.error(f"--fused-tilings: {e}")
+        for name in ("fused", "fused_bf16") if a.fused_bf16 else ("fused",):
+            base = VARIANTS[name]
+            VARIANTS[f"{name}@{t}"] = dataclasses.replace(
+                base, fused_dense={**base.fused_dense, **settings})
+            a.variants.append(f"{name}@{t}")
     return a
 
 

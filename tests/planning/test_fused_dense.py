@@ -110,3 +110,13 @@ def test_bf16_operands_round_only(monkeypatch):
     err = float(jnp.max(jnp.abs(out - ref)))
     assert 0.0 < err < 2e-2 * float(jnp.max(jnp.abs(ref)))
     np.testing.assert_allclose(h_new, h_ref, atol=1e-6)     # h' is computed before the product
+
+
+def test_tiling_names_parse_to_module_settings():
+    assert fd.tiling_settings("16x64x128w2") == {"BLOCK_M": 16, "BLOCK_N": 64, "BLOCK_K": 128,
+                                                 "NUM_WARPS": 2}
+    assert fd.tiling_settings("64x64x32w4s3u1") == {
+        "BLOCK_M": 64, "BLOCK_N": 64, "BLOCK_K": 32, "NUM_WARPS": 4, "NUM_STAGES": 3,
+        "UNROLL": True}
+    with pytest.raises(ValueError, match="e.g. 16x64x64w4"):
+        fd.tiling_settings("16x64")

@@ -41,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import functools
+import re
 
 import jax
 import jax.numpy as jnp
@@ -72,6 +73,27 @@ UNROLL = False
 """Unroll the K loops into straight-line code (Python loops) instead of ``fori_loop``.
 Measured on an H100 (session 44, experiments/bench/NOTES.md): 383 against 375 us per model
 step rolled, and 51 s of compilation against 2: off."""
+
+
+_TILING = re.compile(r"(\d+)x(\d+)x(\d+)w(\d+)(?:s(\d+))?(?:u([01]))?")
+
+
+def tiling_settings(name: str) -> dict[str, int | bool]:
+    """The module settings that a tiling name ``BMxBNxBKwW[sS][uU]`` stands for (BLOCK_M,
+    BLOCK_N, BLOCK_K, NUM_WARPS, and NUM_STAGES / UNROLL when given), for benchmarks that
+    sweep tilings. They are read when a program is traced."""
+    m = _TILING.fullmatch(name)
+    if m is None:
+        raise ValueError(f"tiling {name!r} is not BMxBNxBKwWARPS[sSTAGES][uUNROLL], e.g. "
+                         "16x64x64w4 or 64x64x32w4s2u0")
+    bm, bn, bk, warps, stages, unroll = m.groups()
+    out: dict[str, int | bool] = {"BLOCK_M": int(bm), "BLOCK_N": int(bn), "BLOCK_K": int(bk),
+                                  "NUM_WARPS": int(warps)}
+    if stages is not None:
+        out["NUM_STAGES"] = int(stages)
+    if unroll is not None:
+        out["UNROLL"] = unroll == "1"
+    return out
 
 
 class Prologue(enum.Enum):
