@@ -28,12 +28,16 @@ of a fused producer's output in place, without a slicing copy.
 The kernel is one Pallas (Triton) program per (row block, column block) with the K loop
 inside; :func:`fused_dense_reference` is the same arithmetic as XLA ops, which tests compare
 against the kernel interpreted on the CPU. **Status: the kernel is off by default**
-(``DEFAULT_USE_PALLAS``): measured on an H100 it was slower than XLA's own kernels, 17-50 us
-per launch (17-88 with the K loops unrolled) where XLA's products of the same layers take
-2-12 us, which is not yet explained (NOTES.md, session 44, lists the hypotheses); so
-viploco.planning.fused_model's step runs the XLA form unless the kernel is turned on. Matrix
-products use the default precision (TF32 on an H100, as XLA's own). Not differentiable (the
-planner does not differentiate the model).
+(``DEFAULT_USE_PALLAS``): measured, it is slower than XLA's own kernels. One 521 x 512 ->
+512 layer on an H200 (session 45, experiments/bench/NOTES.md): XLA's product 7.97 us of
+device time, this kernel 10.57 us with a RAW input and 18.92 with the LayerNorm + SiLU
+prologue (12.03 at 16 x 64 x 64 tiles); the prologue's two K loops alone (a 1-column output)
+15.18 us. Each program walks K in sequence at ~0.45 us a trip, with or without the loads
+issued a trip ahead (``PREFETCH``: -2 %), and ~1 program per SM cannot hide it. A planner
+control step took 16.24 ms with the kernel against 9.21 with the model's own step (H200);
+so viploco.planning.fused_model's step runs the XLA form unless the kernel is turned on.
+Matrix products use the default precision (TF32 on an H100, as XLA's own) unless
+``DOT_BF16``. Not differentiable (the planner does not differentiate the model).
 """
 
 from __future__ import annotations
@@ -394,8 +398,8 @@ def fused_dense(segments: tuple[Segment, ...], inputs: tuple[Array, ...], w: Arr
 
 DEFAULT_USE_PALLAS: bool | None = False
 """What ``fused_dense``'s None means, read when a program is traced. False (default): XLA
-ops everywhere, because on an H100 the kernel was the slower (session 44: each launch took
-17-50 us, and a planner control step 18.2 ms against 11.5 ms with the model's own step;
+ops everywhere, because the kernel is the slower (a planner control step 18.2 against 11.5
+ms on an H100 in session 44, 16.2 against 9.2 ms on an H200 in session 45;
 experiments/bench/NOTES.md). None: the kernel on a CUDA GPU, XLA ops elsewhere (to measure
 it: ``planner_profile.py --variants fused``). True: the kernel everywhere, interpreted off a
 GPU (tests)."""

@@ -11,10 +11,12 @@ first layer; the prior's first layer with the rigid-body net's), and each layer'
 normalisation (LayerNorm + SiLU, the GRU gates) belongs to the layer that reads it, so that
 the Pallas form can do it while loading.
 
-Measured (session 44, experiments/bench/NOTES.md): with ``fused_dense``'s XLA form (its
-default), one control step at the paper's settings took 9.74 against 9.98 ms on an H200
-(-2.4 %, one call; 2,726 against 2,906 kernels); with its Pallas kernel, 18.2 against 11.5
-ms on an H100. Neither is the default planner model:
+Measured (experiments/bench/NOTES.md): with ``fused_dense``'s XLA form (its default), one
+control step at the paper's settings took 9.74 against 9.98 ms (H200, session 44), 10.20
+against 9.92 and 8.89 against 9.21 (two H200 calls of session 45): within the spread
+between calls (2,726 against 2,906 kernels). With its Pallas kernel, 18.2 against 11.5 ms on
+an H100 (session 44) and 16.2 against 9.2 on an H200 (12.8 with bf16 operands; session 45).
+Neither is the default planner model:
 :func:`viploco.planning.model_adapter.internal_model_planner` stays the model's own step.
 
 What: :func:`pack` rearranges :class:`viploco.model.InternalModelParams` into

@@ -119,8 +119,10 @@ leave the plan the same unless noted):
   (its products are batched with the others now: ≤ 3e-6 on the CPU, session 44).
 * **A model step on shared layers** (``PlannerModel.prepare`` / ``step_reward``;
   viploco.planning.fused_model, not the default model). Layers that read the same inputs
-  share one product. H200 (session 44): 9.74 against 9.98 ms; with its Pallas kernels
-  (viploco.planning.fused_dense, off) 18-23 ms on an H100: slower.
+  share one product. H200: 9.74 against 9.98 ms (session 44), 8.89 against 9.21 and 10.20
+  against 9.92 (session 45): within the spread. With its Pallas kernels
+  (viploco.planning.fused_dense, off) 18-23 ms on an H100, 16.2 (bf16 operands 12.8)
+  against 9.2 on an H200: slower.
 """
 
 from __future__ import annotations
