@@ -10,6 +10,7 @@
 #   16x32x64w4. s45b: default 9.21, fused_xla 8.89, fused (32x64x32) 16.24, fused_bf16
 #   12.76 ms. Prediction: fused@16x64x64w4 10-13 ms, fused_bf16 at the better tiling
 #   8-11 ms: at best even with XLA's, not the 2 ms goal.
+# PLANNER_TILINGS (default 16x64x64w4,16x32x64w4): the planner's fused tilings.
 # Run as: CALL_S=270 timeout 280 bash experiments/bench/gpu_call_s45c.sh 2>&1 | tee $OUT/log.txt
 #   (carry .whl). Comes back as $OUT/results.tar.
 set -u
@@ -21,6 +22,6 @@ run 90 python3 experiments/bench/fused_dense_bench.py \
   --tilings 16x64x64w4,16x32x64w4,16x32x32w4,16x64x128w4,16x32x128w4 \
   --out $OUT/bench/fused_dense.json
 L=$(left); [ $L -ge 90 ] && run $L python3 experiments/bench/planner_profile.py \
-  --variants default --fused-tilings 16x64x64w4,16x32x64w4 --fused-bf16 \
+  --variants default --fused-tilings ${PLANNER_TILINGS:-16x64x64w4,16x32x64w4} --fused-bf16 \
   --calls 10 --out $OUT/bench/planner_profile
 tar tf $OUT/results.tar; echo "=== $(date +%T) done"
