@@ -33,7 +33,7 @@ against the kernel interpreted on the CPU. **Status: the kernel is off by defaul
 device time, this kernel 10.57 us with a RAW input and 18.92 with the LayerNorm + SiLU
 prologue (12.03 at 16 x 64 x 64 tiles); the prologue's two K loops alone (a 1-column output)
 15.18 us. Each program walks K in sequence at ~0.45 us a trip, with or without the loads
-issued a trip ahead (``PREFETCH``: -2 %), and ~1 program per SM cannot hide it. A planner
+issued a trip ahead (``PREFETCH``: -2 %); smaller tiles (more programs to hide it) help. A planner
 control step took 16.24 ms with the kernel against 9.21 with the model's own step (H200);
 so viploco.planning.fused_model's step runs the XLA form unless the kernel is turned on.
 Matrix products use the default precision (TF32 on an H100, as XLA's own) unless
@@ -68,8 +68,9 @@ NUM_WARPS = 4
 NUM_STAGES = 2
 """Triton software-pipelining stages of the K loop."""
 PREFETCH = True
-"""Issue each K chunk's loads one loop trip ahead (:func:`_kernel`). Session 45 measures it
-against False (loads in the trip that uses them, sessions 44's kernel)."""
+"""Issue each K chunk's loads one loop trip ahead (:func:`_kernel`); False: in the trip that
+uses them (session 44's kernel). H200, session 45: -10 % for a RAW layer, -2 % for an LN
+layer, -3 % for the planner (experiments/bench/NOTES.md)."""
 DOT_BF16 = False
 """Round both operands of each chunk's product to bfloat16 (float32 accumulation), as
 ``MPPIConfig.matmul_precision`` BF16 does for XLA's products; default off (TF32)."""
@@ -189,9 +190,10 @@ def _kernel(*refs, segments: tuple[Segment, ...], widths: tuple[int, ...], b: in
 
     Each K loop trip ``fetch``es its chunk's loads and ``use``s them (prologue, then the
     product). With ``PREFETCH`` a trip issues the next chunk's loads before it uses the
-    current one (carried in registers), so that their latency overlaps its work: loads
-    whose values pass through a prologue before ``dot`` are not software-pipelined by
-    Triton's own pipeliner. Loads past a segment's width are masked off (no memory access).
+    current one (carried in registers), so that their latency can overlap its work (built to
+    test whether loads that pass through a prologue before ``dot`` go un-pipelined: they
+    hardly do, see ``PREFETCH``). Loads past a segment's width are masked off (no memory
+    access).
     """
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as plt
