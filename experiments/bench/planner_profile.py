@@ -330,6 +330,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     a.variants = check_choices(ap, a.variants, list(VARIANTS), "--variants")
+    a.table = dict(VARIANTS)          # the named variants and the tiling ones added here
     for t in (t for t in a.fused_tilings.split(",") if t):
         try:
             settings = fdm.tiling_settings(t)
@@ -337,7 +338,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             ap.error(f"--fused-tilings: {e}")
         for name in ("fused", "fused_bf16") if a.fused_bf16 else ("fused",):
             base = VARIANTS[name]
-            VARIANTS[f"{name}@{t}"] = dataclasses.replace(
+            a.table[f"{name}@{t}"] = dataclasses.replace(
                 base, fused_dense={**base.fused_dense, **settings})
             a.variants.append(f"{name}@{t}")
     return a
@@ -348,7 +349,7 @@ def main() -> None:
     os.makedirs(a.out, exist_ok=True)
     results: dict[str, Any] = {}
     for variant in a.variants:
-        v = VARIANTS[variant]
+        v = a.table[variant]
         cfg = dataclasses.replace(MPPIConfig(), **v.cfg)
         # raw traces outside --out: a call stopped mid-trace archives --out as it stands
         tdir = tempfile.mkdtemp(prefix=f"planner_trace_{variant}_")
