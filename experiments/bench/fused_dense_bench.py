@@ -183,19 +183,14 @@ def main() -> None:
             return jax.lax.fori_loop(0, a.chain, lambda i, v: jnp.tanh(layer(v, w, s, b)), x)
 
         fn = jax.jit(chain)      # a new trace: the settings below are read while tracing
-        saved = {k: getattr(fdm, k) for k in settings}
-        for k, v in settings.items():
-            setattr(fdm, k, v)
         try:
-            compile_s, sec = time_call(lambda fn=fn: fn(x, w, scale, bias), a.repeats)
-            dev_us, main_us, main = device_time(lambda fn=fn: fn(x, w, scale, bias),
-                                                tempfile.mkdtemp(prefix="fused_dense_"))
+            with fdm.settings(settings):
+                compile_s, sec = time_call(lambda fn=fn: fn(x, w, scale, bias), a.repeats)
+                dev_us, main_us, main = device_time(lambda fn=fn: fn(x, w, scale, bias),
+                                                    tempfile.mkdtemp(prefix="fused_dense_"))
         except Exception as e:  # noqa: BLE001 -- a form that does not compile: recorded
             rows.append({"form": name, "error": repr(e)[:300]})
             continue
-        finally:
-            for k, v in saved.items():
-                setattr(fdm, k, v)
         traced = not math.isnan(dev_us)      # NaN off a GPU (no device stream in the trace)
         rows.append({"form": name, "us_per_layer": 1e6 * sec / a.chain,
                      "device_us_per_layer": dev_us / a.chain if traced else None,

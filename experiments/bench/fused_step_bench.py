@@ -55,13 +55,6 @@ def _tiling_name() -> str:
             f"s{fdm.NUM_STAGES}u{int(fdm.UNROLL)}")
 
 
-def _set_tiling(name: str) -> None:
-    """Set viploco.planning.fused_dense's tiling constants from BMxBNxBKwWsSuU (U: 1 unrolled
-    K loops, 0 rolled; read when a program is traced)."""
-    for k, v in fdm.tiling_settings(name).items():
-        setattr(fdm, k, v)
-
-
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """Command-line options (``argv`` default: ``sys.argv[1:]``)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -112,32 +105,29 @@ def main() -> None:
         h, z, x, r = fused_step(w, y.h, y.z, y.x, act, g)
         return im.ModelState(h=h, z=z, x=x), r
 
-    default, saved_default = _tiling_name(), fdm.DEFAULT_USE_PALLAS
-    saved_prefetch = fdm.PREFETCH
+    default = _tiling_name()
     forms = [("model", None), ("fused", default), ("fused_in_trip", None), ("fused_xla", None)]
     forms += [("fused", b) for b in a.blocks.split(",") if b and b != default]
     outs, rows = {}, []
     for name, tiling in forms:
         label = name if tiling is None or tiling == default else f"fused_{tiling}"
-        if tiling is not None:
-            _set_tiling(tiling)
         # fused_xla: the fused arithmetic (shared layers, one product each) as XLA ops;
-        # the other fused forms: the Pallas kernel on a CUDA GPU
-        fdm.DEFAULT_USE_PALLAS = False if name == "fused_xla" else None
-        # fused_in_trip: the kernel with each K chunk loaded in the trip that uses it
-        fdm.PREFETCH = name != "fused_in_trip"
+        # the other fused forms: the Pallas kernel on a CUDA GPU; fused_in_trip: the kernel
+        # with each K chunk loaded in the trip that uses it
+        settings = {"DEFAULT_USE_PALLAS": False if name == "fused_xla" else None,
+                    "PREFETCH": name != "fused_in_trip",
+                    **(fdm.tiling_settings(tiling) if tiling is not None else {})}
         fn = _chain(model_step if name == "model" else fused)   # a new trace
         args = ((params if name == "model" else fw), y0, actions, noise)
         try:
-            compile_s, s = time_call(lambda fn=fn, args=args: fn(*args), a.repeats)
-            outs[label] = fn(*args)
+            with fdm.settings(settings):
+                compile_s, s = time_call(lambda fn=fn, args=args: fn(*args), a.repeats)
+                outs[label] = fn(*args)
         except Exception as e:  # noqa: BLE001 -- a tiling Triton rejects: recorded
             rows.append({"form": label, "tiling": tiling, "error": repr(e)[:300]})
             continue
         rows.append({"form": label, "tiling": tiling, "us_per_step": 1e6 * s / a.steps,
                      "compile_s": compile_s})
-    _set_tiling(default)
-    fdm.DEFAULT_USE_PALLAS, fdm.PREFETCH = saved_default, saved_prefetch
     (yr, (rr, xr)), (yf, (rf, xf)) = outs["model"], outs["fused"]
     best = min((r for r in rows if "us_per_step" in r), key=lambda r: r["us_per_step"])
     diff = {"h_last": float(jnp.max(jnp.abs(yr.h - yf.h))),

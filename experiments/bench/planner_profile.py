@@ -353,19 +353,13 @@ def main() -> None:
         cfg = dataclasses.replace(MPPIConfig(), **v.cfg)
         # raw traces outside --out: a call stopped mid-trace archives --out as it stands
         tdir = tempfile.mkdtemp(prefix=f"planner_trace_{variant}_")
-        saved = {k: getattr(fdm, k) for k in v.fused_dense}
-        for k, val in v.fused_dense.items():
-            setattr(fdm, k, val)
         # the fused variants share one (cached) PlannerModel and so one jit cache entry,
         # which would hand a later variant an earlier one's program (session 45's first
         # run: "fused" after "fused_xla" was fused_xla again): trace each variant afresh
         jax.clear_caches()
-        try:
+        with fdm.settings(v.fused_dense):
             results[variant] = profile(a.robot, a.robots, cfg, a.calls, tdir,
                                        None if v.model is None else v.model())
-        finally:
-            for k, val in saved.items():
-                setattr(fdm, k, val)
         # written after every variant: a call stopped at its limit keeps what finished
         with open(os.path.join(a.out, "planner_profile.json"), "w") as fh:
             json.dump(results, fh, indent=1)

@@ -120,3 +120,14 @@ def test_tiling_names_parse_to_module_settings():
         "UNROLL": True}
     with pytest.raises(ValueError, match="e.g. 16x64x64w4"):
         fd.tiling_settings("16x64")
+
+
+def test_settings_apply_inside_the_block_and_are_restored():
+    before = (fd.BLOCK_M, fd.PREFETCH)
+    with fd.settings({"BLOCK_M": 16, "PREFETCH": not before[1]}):
+        assert (fd.BLOCK_M, fd.PREFETCH) == (16, not before[1])
+    assert (fd.BLOCK_M, fd.PREFETCH) == before
+    with pytest.raises(ValueError, match="unknown setting.*BLOCKM"):
+        with fd.settings({"BLOCKM": 16}):
+            pass
+    assert fd.BLOCK_M == before[0]

@@ -42,10 +42,13 @@ Matrix products use the default precision (TF32 on an H100, as XLA's own) unless
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 import functools
 import re
+from collections.abc import Iterator, Mapping
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -99,6 +102,29 @@ def tiling_settings(name: str) -> dict[str, int | bool]:
     if unroll is not None:
         out["UNROLL"] = unroll == "1"
     return out
+
+
+_SETTINGS = ("BLOCK_M", "BLOCK_N", "BLOCK_K", "NUM_WARPS", "NUM_STAGES", "PREFETCH",
+             "DOT_BF16", "UNROLL", "DEFAULT_USE_PALLAS")
+
+
+@contextlib.contextmanager
+def settings(values: Mapping[str, Any]) -> Iterator[None]:
+    """This module's settings (tiling, ``PREFETCH``, ``DOT_BF16``, ``UNROLL``,
+    ``DEFAULT_USE_PALLAS``) changed to ``values`` inside the block and restored after it,
+    for benchmarks that compare them. They are read when a program is traced, so trace
+    (e.g. call a new jit the first time) inside the block."""
+    unknown = sorted(set(values) - set(_SETTINGS))
+    if unknown:
+        raise ValueError(f"fused_dense.settings: unknown setting(s) {unknown}; the settings "
+                         f"are {list(_SETTINGS)}.")
+    module = globals()
+    saved = {k: module[k] for k in values}
+    module.update(values)
+    try:
+        yield
+    finally:
+        module.update(saved)
 
 
 class Prologue(enum.Enum):
